@@ -1,0 +1,176 @@
+"""Mechanism expressions: parsing, validation and the names they read.
+
+A mechanism is written as a small Python expression over the plant's names (variables,
+parameters, fault magnitudes, inputs).  Parsing it with :mod:`ast` gives its parents, which is
+how the causal graph is derived, and lets the kernel generator rename symbols without any
+string hacking.  Only arithmetic, comparisons, conditional expressions and a fixed set of
+functions are allowed, so every mechanism compiles to branch-free, vectorisable code.
+"""
+
+from __future__ import annotations
+
+import ast
+from dataclasses import dataclass, field
+
+#: Functions a mechanism may call, with their arity.  Their compiled versions live in
+#: :mod:`counterfault.sim.mathfn`; ``exp`` and ``tanh`` there are inlined polynomial versions
+#: because the installed LLVM has no vector math library.
+FUNCTIONS: dict[str, int] = {
+    "exp": 1,
+    "tanh": 1,
+    "abs": 1,
+    "sign": 1,
+    "sqrt": 1,
+    "wrap_pi": 1,
+    "gate": 3,  # gate(theta, theta0, delta) = 1 if |wrap_pi(theta - theta0)| <= delta else 0
+    "min": 2,
+    "max": 2,
+}
+
+_ALLOWED_NODES = (
+    ast.Expression,
+    ast.BinOp,
+    ast.UnaryOp,
+    ast.Call,
+    ast.Name,
+    ast.Load,
+    ast.Constant,
+    ast.IfExp,
+    ast.Compare,
+    ast.BoolOp,
+    ast.Add,
+    ast.Sub,
+    ast.Mult,
+    ast.Div,
+    ast.Pow,
+    ast.USub,
+    ast.UAdd,
+    ast.Lt,
+    ast.LtE,
+    ast.Gt,
+    ast.GtE,
+    ast.And,
+    ast.Or,
+)
+
+
+class ExpressionError(ValueError):
+    """A mechanism expression that cannot be used (syntax, a forbidden construct, a bad call)."""
+
+
+@dataclass(frozen=True)
+class Expression:
+    """A parsed, validated mechanism expression.
+
+    ``names`` are the symbols it reads (its parents in the causal graph), in order of first use.
+    """
+
+    source: str
+    names: tuple[str, ...] = field(init=False)
+
+    def __post_init__(self) -> None:
+        tree = parse(self.source)
+        seen: list[str] = []
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Name) and node.id not in FUNCTIONS and node.id not in seen:
+                seen.append(node.id)
+        object.__setattr__(self, "names", tuple(seen))
+
+    def rename(
+        self,
+        mapping: dict[str, str],
+        functions: dict[str, str],
+        reciprocals: dict[str, str] | None = None,
+        used: set[str] | None = None,
+    ) -> str:
+        """Source with every symbol and function renamed; ``x**2`` and ``x**3`` expanded.
+
+        ``reciprocals`` maps symbols to the names of their precomputed inverses: ``a / b``
+        with such a ``b`` becomes ``a * inv_b`` (and ``b`` is added to ``used``).
+        """
+        tree = parse(self.source)
+        tree = _Renamer(mapping, functions, reciprocals or {}, used).visit(tree)
+        ast.fix_missing_locations(tree)
+        return ast.unparse(tree)
+
+
+def parse(source: str) -> ast.Expression:
+    """Parse and validate ``source``; raise :class:`ExpressionError` with the reason."""
+    if not isinstance(source, str) or not source.strip():
+        raise ExpressionError("a mechanism expression must be a non-empty string")
+    try:
+        tree = ast.parse(source.strip(), mode="eval")
+    except SyntaxError as exc:
+        raise ExpressionError(f"invalid expression {source!r}: {exc.msg}") from None
+    for node in ast.walk(tree):
+        if not isinstance(node, _ALLOWED_NODES):
+            raise ExpressionError(
+                f"{type(node).__name__} is not allowed in a mechanism expression ({source!r}); "
+                "use arithmetic, comparisons, 'a if c else b' and the functions "
+                + ", ".join(sorted(FUNCTIONS))
+            )
+        if isinstance(node, ast.Call):
+            if not isinstance(node.func, ast.Name) or node.func.id not in FUNCTIONS:
+                name = getattr(node.func, "id", ast.unparse(node.func))
+                raise ExpressionError(
+                    f"unknown function {name!r} in {source!r}; allowed: "
+                    + ", ".join(sorted(FUNCTIONS))
+                )
+            if node.keywords or len(node.args) != FUNCTIONS[node.func.id]:
+                raise ExpressionError(
+                    f"{node.func.id}() takes {FUNCTIONS[node.func.id]} positional argument(s)"
+                    f" in {source!r}"
+                )
+        if isinstance(node, ast.Constant) and not isinstance(node.value, (int, float)):
+            raise ExpressionError(f"only numeric constants are allowed in {source!r}")
+    return tree
+
+
+class _Renamer(ast.NodeTransformer):
+    def __init__(
+        self,
+        mapping: dict[str, str],
+        functions: dict[str, str],
+        reciprocals: dict[str, str],
+        used: set[str] | None,
+    ) -> None:
+        self.mapping = mapping
+        self.functions = functions
+        self.reciprocals = reciprocals
+        self.used = used if used is not None else set()
+
+    def visit_Call(self, node: ast.Call) -> ast.AST:
+        node.args = [self.visit(a) for a in node.args]
+        assert isinstance(node.func, ast.Name)
+        node.func = ast.Name(id=self.functions[node.func.id], ctx=ast.Load())
+        return node
+
+    def visit_Name(self, node: ast.Name) -> ast.AST:
+        return ast.Name(id=self.mapping[node.id], ctx=ast.Load())
+
+    def visit_Constant(self, node: ast.Constant) -> ast.AST:
+        # Integers become floats so that the compiled code never mixes integer arithmetic in.
+        if isinstance(node.value, int) and not isinstance(node.value, bool):
+            return ast.Constant(value=float(node.value))
+        return node
+
+    def visit_BinOp(self, node: ast.BinOp) -> ast.AST:
+        if (
+            isinstance(node.op, ast.Div)
+            and isinstance(node.right, ast.Name)
+            and node.right.id in self.reciprocals
+        ):
+            self.used.add(node.right.id)
+            inv = ast.Name(id=self.reciprocals[node.right.id], ctx=ast.Load())
+            return ast.BinOp(left=self.visit(node.left), op=ast.Mult(), right=inv)
+        if (
+            isinstance(node.op, ast.Pow)
+            and isinstance(node.right, ast.Constant)
+            and node.right.value in (2, 3)
+        ):
+            base = self.visit(node.left)
+            prod: ast.expr = base
+            for _ in range(int(node.right.value) - 1):
+                prod = ast.BinOp(left=prod, op=ast.Mult(), right=base)
+            return prod
+        return self.generic_visit(node)

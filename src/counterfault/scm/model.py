@@ -1,0 +1,306 @@
+"""Plant declarations: variables, parameters, mechanisms, faults, and the derived causal graph.
+
+A :class:`Plant` is pure data.  Each state variable has a mechanism for its time derivative and
+each algebraic variable a mechanism for its value; a mechanism is an :class:`Expression` whose
+free names are its parents.  Faults are named magnitudes that appear inside the mechanisms they
+modify (zero when the fault is absent), so ``do(F_i = 0)`` is a change of data, never of code.
+The causal graph is derived from the declarations (:meth:`Plant.graph`), never drawn by hand.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Literal
+
+from counterfault.scm.expr import Expression
+
+if TYPE_CHECKING:  # pragma: no cover
+    import networkx as nx
+
+Sign = Literal["nonnegative", "positive", "any"]
+
+
+class PlantError(ValueError):
+    """A plant declaration that is inconsistent (unknown names, cycles, duplicates)."""
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A constant of the plant.  ``default`` is in SI units given by ``unit``."""
+
+    name: str
+    default: float
+    unit: str
+    doc: str
+    sign: Sign = "positive"
+    source: str = ""
+
+    def check(self, value: float) -> None:
+        """Raise ``ValueError`` if ``value`` is not allowed for this parameter."""
+        if not math.isfinite(value):
+            raise ValueError(f"parameter {self.name!r} must be finite, got {value!r}")
+        if self.sign == "positive" and not value > 0:
+            raise ValueError(f"parameter {self.name!r} must be > 0 [{self.unit}], got {value!r}")
+        if self.sign == "nonnegative" and value < 0:
+            raise ValueError(f"parameter {self.name!r} must be >= 0 [{self.unit}], got {value!r}")
+
+
+@dataclass(frozen=True)
+class Input:
+    """An exogenous input u(t): the same samples are fed to every world of a comparison."""
+
+    name: str
+    unit: str
+    doc: str
+
+
+@dataclass(frozen=True)
+class State:
+    """A state variable x with mechanism ``dx/dt := derivative``."""
+
+    name: str
+    unit: str
+    doc: str
+    derivative: Expression
+
+
+@dataclass(frozen=True)
+class Algebraic:
+    """An algebraic variable with mechanism ``v := expr``, re-evaluated at every RK4 stage.
+
+    With ``hold=True`` it is evaluated once from the state at the start of each step and held
+    over the step, like the inputs (used for the angular gates, see docs/model.md).
+    """
+
+    name: str
+    unit: str
+    doc: str
+    expr: Expression
+    hold: bool = False
+
+
+@dataclass(frozen=True)
+class FaultDef:
+    """A fault: a named magnitude that enters the mechanism of ``mechanism``.
+
+    ``relative_to`` names the parameter a relative magnitude is a fraction of ("Δk = 0.05·k0");
+    ``shape`` maps the fault's shape arguments (e.g. ``theta0``) to plant parameters.
+    ``limit`` optionally gives (parameter, factor): the magnitude must stay below
+    ``factor * parameter`` (a demagnetisation cannot remove more than the whole constant).
+    """
+
+    id: str
+    description: str
+    mechanism: str
+    unit: str
+    sign: Sign = "nonnegative"
+    relative_to: str | None = None
+    shape: Mapping[str, str] = field(default_factory=dict)
+    limit: tuple[str, float] | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "shape", MappingProxyType(dict(self.shape)))
+
+
+@dataclass(frozen=True)
+class Sensor:
+    """A measured channel y = h(x) + noise, sampled at ``rate`` [Hz] from a state or input."""
+
+    name: str
+    signal: str
+    rate: float
+    sigma: float
+    unit: str
+    quantum: float = 0.0  # encoder step [unit]; 0 = no quantisation
+
+    def __post_init__(self) -> None:
+        if not self.rate > 0:
+            raise ValueError(f"sensor {self.name!r}: rate must be > 0 Hz, got {self.rate!r}")
+        if self.sigma < 0:
+            raise ValueError(f"sensor {self.name!r}: sigma must be >= 0, got {self.sigma!r}")
+        if self.quantum < 0:
+            raise ValueError(f"sensor {self.name!r}: quantum must be >= 0, got {self.quantum!r}")
+
+
+@dataclass(frozen=True)
+class Plant:
+    """A time-indexed structural causal model: x_{t+dt} := f(x_t, parents_t, u_t).
+
+    ``actuator`` is the input a feedback controller drives and ``controlled`` the sensor it
+    reads; ``initial`` maps each state to a function of (parameters, inputs at t=0) giving its
+    default initial value.  ``stiff_probes`` returns states at which the dt check linearises.
+    """
+
+    name: str
+    doc: str
+    parameters: tuple[Parameter, ...]
+    inputs: tuple[Input, ...]
+    states: tuple[State, ...]
+    algebraics: tuple[Algebraic, ...]
+    faults: tuple[FaultDef, ...]
+    sensors: tuple[Sensor, ...]
+    actuator: str
+    controlled: str
+    initial: Mapping[str, Callable[[Mapping[str, float], Mapping[str, float]], float]]
+    stiff_probes: Callable[[Mapping[str, float], Mapping[str, float]], list[dict[str, float]]]
+
+    def __post_init__(self) -> None:
+        names: list[str] = (
+            [p.name for p in self.parameters]
+            + [u.name for u in self.inputs]
+            + [s.name for s in self.states]
+            + [a.name for a in self.algebraics]
+            + [f.id for f in self.faults]
+        )
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise PlantError(f"plant {self.name!r}: names declared twice: {sorted(dup)}")
+        known = set(names)
+        for mech_name, expr in self.mechanisms().items():
+            unknown = [n for n in expr.names if n not in known]
+            if unknown:
+                raise PlantError(
+                    f"plant {self.name!r}: mechanism of {mech_name!r} reads unknown names {unknown}"
+                )
+        for f in self.faults:
+            if f.mechanism not in self.variable_names:
+                raise PlantError(f"fault {f.id}: mechanism {f.mechanism!r} is not a variable")
+            if f.id not in self.mechanisms()[f.mechanism].names:
+                raise PlantError(f"fault {f.id}: it does not appear in the mechanism it modifies")
+            for p in list(f.shape.values()) + ([f.relative_to] if f.relative_to else []):
+                if p not in self.parameter_names:
+                    raise PlantError(f"fault {f.id}: {p!r} is not a parameter")
+        if self.actuator not in self.input_names:
+            raise PlantError(f"actuator {self.actuator!r} is not an input")
+        if self.controlled not in {s.name for s in self.sensors}:
+            raise PlantError(f"controlled {self.controlled!r} is not a sensor")
+        for s in self.sensors:
+            if s.signal not in self.state_names and s.signal not in self.input_names:
+                raise PlantError(f"sensor {s.name!r} reads {s.signal!r}: not a state or input")
+        self.algebraic_order()  # raises on algebraic cycles
+
+    # -- name tables -----------------------------------------------------------------------
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.parameters)
+
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        return tuple(u.name for u in self.inputs)
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return tuple(s.name for s in self.states)
+
+    @property
+    def algebraic_names(self) -> tuple[str, ...]:
+        return tuple(a.name for a in self.algebraics)
+
+    @property
+    def variable_names(self) -> tuple[str, ...]:
+        return self.state_names + self.algebraic_names
+
+    @property
+    def fault_ids(self) -> tuple[str, ...]:
+        return tuple(f.id for f in self.faults)
+
+    def parameter(self, name: str) -> Parameter:
+        for p in self.parameters:
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+    def fault(self, fault_id: str) -> FaultDef:
+        for f in self.faults:
+            if f.id == fault_id:
+                return f
+        raise KeyError(fault_id)
+
+    def sensor(self, name: str) -> Sensor:
+        for s in self.sensors:
+            if s.name == name:
+                return s
+        raise KeyError(name)
+
+    def defaults(self) -> dict[str, float]:
+        return {p.name: p.default for p in self.parameters}
+
+    def mechanisms(self) -> dict[str, Expression]:
+        """Variable name -> its mechanism (derivative for states, value for algebraics)."""
+        out = {s.name: s.derivative for s in self.states}
+        out.update({a.name: a.expr for a in self.algebraics})
+        return out
+
+    def algebraic_order(
+        self, replaced: Mapping[str, Expression] | None = None
+    ) -> tuple[str, ...]:
+        """Algebraic variables in an order where each comes after the algebraics it reads."""
+        mech = self.mechanisms()
+        if replaced:
+            mech.update(replaced)
+        alg = set(self.algebraic_names)
+        order: list[str] = []
+        state: dict[str, int] = {}
+
+        def visit(n: str, path: tuple[str, ...]) -> None:
+            if state.get(n) == 2:
+                return
+            if state.get(n) == 1:
+                cycle = " -> ".join(path[path.index(n) :] + (n,))
+                raise PlantError(f"algebraic loop (no state in between): {cycle}")
+            state[n] = 1
+            for p in mech[n].names:
+                if p in alg:
+                    visit(p, path + (n,))
+            state[n] = 2
+            order.append(n)
+
+        for a in self.algebraic_names:
+            visit(a, ())
+        return tuple(order)
+
+    # -- the causal graph ------------------------------------------------------------------
+    def graph(
+        self,
+        *,
+        cut: tuple[str, ...] = (),
+        replaced: Mapping[str, Expression] | None = None,
+        include_parameters: bool = False,
+        include_faults: bool = True,
+    ) -> nx.DiGraph:
+        """The summary causal graph derived from the mechanisms.
+
+        An edge ``a -> b`` means ``a`` is read by the mechanism of ``b`` (for a state, its
+        derivative: the edge stands for ``a_t -> b_{t+dt}``).  ``cut`` lists variables under a
+        constant intervention ``do(X := c)``: their incoming edges are removed.  Node attribute
+        ``kind`` is one of ``state``, ``algebraic``, ``input``, ``fault``, ``parameter``.
+        """
+        import networkx as nx
+
+        g = nx.DiGraph(name=self.name)
+        for s in self.states:
+            g.add_node(s.name, kind="state", unit=s.unit, doc=s.doc)
+        for a in self.algebraics:
+            g.add_node(a.name, kind="algebraic", unit=a.unit, doc=a.doc)
+        for u in self.inputs:
+            g.add_node(u.name, kind="input", unit=u.unit, doc=u.doc)
+        if include_faults:
+            for f in self.faults:
+                g.add_node(f.id, kind="fault", unit=f.unit, doc=f.description)
+        if include_parameters:
+            for p in self.parameters:
+                g.add_node(p.name, kind="parameter", unit=p.unit, doc=p.doc)
+        mech = self.mechanisms()
+        if replaced:
+            mech.update(replaced)
+        for target, expr in mech.items():
+            if target in cut:
+                continue
+            for parent in expr.names:
+                if parent == target or parent not in g:
+                    continue
+                g.add_edge(parent, target)
+        return g

@@ -1,0 +1,456 @@
+"""Kernel generator: one compiled RK4 + sensors + controller + reductions loop per structure.
+
+The *structure* of a batch (plant mechanisms, which targets carry ``do()`` slots or replaced
+mechanisms, which reductions are streamed) decides the source code; everything else (parameter
+values, fault magnitudes and windows, override values and windows, gains, noise, inputs) is
+runtime data.  So changing a fault's magnitude never recompiles, while a structural change
+compiles once and is cached on disk by the hash of the generated source (Numba's file cache
+needs a real module, which is why the source is written out rather than exec'd).
+
+Worlds are the innermost loop over contiguous arrays (``X[state, world]``), so the RK4 body
+vectorises across worlds; chunks of worlds run in parallel with ``prange``.  No ``fastmath``:
+a world's bits must not depend on its lane or its neighbours (negative controls are compared
+bit for bit).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+import sys
+import textwrap
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+
+from counterfault.scm.expr import Expression
+from counterfault.scm.model import Plant
+from counterfault.sim.mathfn import COMPILED, REFERENCE
+
+KERNEL_FORMAT = 3  # bump when the generated layout changes
+
+
+@dataclass(frozen=True)
+class Reduction:
+    """A streamed reduction, accumulated in the kernel at each sample of ``when``.
+
+    ``when`` is a sensor name or ``"control"`` (controller ticks).  ``expr`` and ``mask`` may
+    read sensor names (the measured value), state names (the true state), ``ref`` (reference
+    angle), ``err`` (ref minus the controlled measurement), ``u_cmd`` (actuator command) and
+    symptom parameters (runtime scalars).  ``kind`` is ``sum`` or ``max``.
+    """
+
+    name: str
+    kind: str
+    expr: str
+    when: str
+    mask: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("sum", "max"):
+            raise ValueError(f"reduction {self.name!r}: kind must be 'sum' or 'max'")
+        Expression(self.expr)
+        if self.mask is not None:
+            Expression(self.mask)
+
+
+@dataclass(frozen=True)
+class Slot:
+    """A runtime-valued, time-windowed ``do(target := value)`` slot (value and window are data)."""
+
+    target: str
+    kind: str  # state | algebraic | parameter | input
+
+
+@dataclass(frozen=True)
+class Replacement:
+    """A time-windowed replacement of ``target``'s mechanism by ``expr`` (structural)."""
+
+    target: str
+    expr: str
+
+
+@dataclass(frozen=True)
+class KernelSpec:
+    """Everything that decides the generated source."""
+
+    plant: Plant
+    slots: tuple[Slot, ...] = ()
+    replacements: tuple[Replacement, ...] = ()
+    hold: frozenset[str] = frozenset()
+    reductions: tuple[Reduction, ...] = ()
+    symptom_params: tuple[str, ...] = ()
+
+    @property
+    def record_channels(self) -> tuple[str, ...]:
+        p = self.plant
+        return (
+            p.state_names
+            + p.input_names
+            + tuple(f"{s.name}_meas" for s in p.sensors)
+            + ("ref",)
+        )
+
+
+def _cache_dir() -> Path:
+    root = os.environ.get("COUNTERFAULT_CACHE")
+    base = Path(root) if root else Path.home() / ".cache" / "counterfault"
+    d = base / "kernels"
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+_LOADED: dict[str, ModuleType] = {}
+_LLVM_READY = False
+
+
+def _allow_runtime_alias_checks() -> None:
+    """Let LLVM vectorise the world loop although it reads ~30 rows of ~10 arrays.
+
+    Numba cannot mark array arguments ``noalias``, so the loop vectoriser must check at run
+    time that the state rows it writes do not overlap the rows it reads; with the default
+    thresholds (8 and 128 checks) it refuses ("too many memory checks needed") and the RK4
+    body stays scalar.  The checks run once per loop entry (once per step and chunk), which
+    is cheap against the loop body.  These are process-wide LLVM options; they only ever
+    allow more loops to be vectorised and do not change any result's bits.
+    """
+    global _LLVM_READY
+    if not _LLVM_READY:
+        import llvmlite.binding as llvm
+
+        llvm.set_option("", "-runtime-memory-check-threshold=100000")
+        llvm.set_option("", "-vectorize-memory-check-threshold=100000")
+        _LLVM_READY = True
+
+
+def kernel(spec: KernelSpec) -> Callable[..., None]:
+    """The compiled ``advance`` function for ``spec`` (generated, written, imported, cached)."""
+    src = generate_source(spec)
+    digest = hashlib.sha256(src.encode()).hexdigest()[:16]
+    if digest not in _LOADED:
+        _allow_runtime_alias_checks()
+        name = f"cfk_{digest}"
+        path = _cache_dir() / f"{name}.py"
+        if not path.exists() or path.read_text() != src:
+            tmp = path.with_suffix(f".tmp{os.getpid()}")
+            tmp.write_text(src)
+            os.replace(tmp, path)
+        mspec = importlib.util.spec_from_file_location(name, path)
+        assert mspec is not None and mspec.loader is not None
+        mod = importlib.util.module_from_spec(mspec)
+        sys.modules[name] = mod
+        mspec.loader.exec_module(mod)
+        _LOADED[digest] = mod
+    return _LOADED[digest].advance
+
+
+# ---------------------------------------------------------------------------------------------
+class _Plan:
+    """What the generator needs to know about the mechanisms of a spec."""
+
+    def __init__(self, spec: KernelSpec) -> None:
+        p = spec.plant
+        self.spec = spec
+        self.mech = p.mechanisms()
+        self.rep = {r.target: (i, Expression(r.expr)) for i, r in enumerate(spec.replacements)}
+        self.slot = {s.target: i for i, s in enumerate(spec.slots)}
+        replaced = {t: e for t, (_, e) in self.rep.items()}
+        self.order = p.algebraic_order(replaced)
+        states = set(p.state_names)
+        # An algebraic is state-dependent if (any version of) its mechanism reads a state or a
+        # state-dependent algebraic; the others are constant over a step and are evaluated once.
+        dep: set[str] = set()
+        for a in self.order:
+            reads = set(self.mech[a].names) | (set(self.rep[a][1].names) if a in self.rep else set())
+            if reads & (states | dep):
+                dep.add(a)
+        self.state_dependent = dep
+        # held algebraics, and what they read, are evaluated once from the step-start state
+        pro: set[str] = set()
+        for a in reversed(self.order):
+            if a in spec.hold or (a in pro):
+                pro.add(a)
+                reads = set(self.mech[a].names) | (
+                    set(self.rep[a][1].names) if a in self.rep else set()
+                )
+                pro |= reads & set(self.order)
+        self.prologue = [a for a in self.order if a not in dep or a in pro]
+        self.in_stages = [a for a in self.order if a in dep and a not in spec.hold]
+        # divisions by step-constant symbols become multiplications by a reciprocal computed
+        # once per step (4 stages -> 1 division each)
+        const = set(p.parameter_names) | set(p.fault_ids) | set(p.input_names)
+        const |= {a for a in self.order if a not in dep}
+        self.reciprocals = {n: f"inv_{n}" for n in const}
+        self.used: set[str] = set()
+
+    def names(self, stage: str) -> dict[str, str]:
+        p = self.spec.plant
+        m: dict[str, str] = {}
+        m.update({n: f"p_{n}" for n in p.parameter_names})
+        m.update({f: f"f_{f}" for f in p.fault_ids})
+        m.update({n: f"u_{n}" for n in p.input_names})
+        m.update({n: f"s{stage}_{n}" for n in p.state_names})
+        m.update({n: f"a_{n}" for n in p.algebraic_names})
+        return m
+
+    def assign(self, target: str, var: str, stage: str, deriv: bool = False) -> list[str]:
+        names = self.names(stage)
+        code = self.mech[var].rename(names, COMPILED, self.reciprocals, self.used)
+        if var in self.rep:
+            i, new = self.rep[var]
+            code = f"({new.rename(names, COMPILED, self.reciprocals, self.used)}) if r_{i} else ({code})"
+        lines = [f"{target} = {code}"]
+        if var in self.slot:
+            j = self.slot[var]
+            lines.append(
+                f"{target} = 0.0 if o_{j} else {target}"
+                if deriv
+                else f"{target} = v_{j} if o_{j} else {target}"
+            )
+        return lines
+
+
+def generate_source(spec: KernelSpec) -> str:
+    """The Python source of the kernel module for ``spec`` (deterministic: it is the cache key)."""
+    p = spec.plant
+    plan = _Plan(spec)
+    sidx = {n: i for i, n in enumerate(p.state_names)}
+    pidx = {n: i for i, n in enumerate(p.parameter_names)}
+    exo_inputs = [u for u in p.input_names if u != p.actuator]
+    sensors = list(p.sensors)
+    snames = [s.name for s in sensors]
+    ns = len(sensors)
+    ctrl_col = ns  # DIV[ns] = controller divisor, DIV[ns + 1] = recording divisor (0 = off)
+    rec_col = ns + 1
+    for r in spec.reductions:
+        if r.when != "control" and r.when not in snames:
+            raise ValueError(f"reduction {r.name!r}: unknown sampling event {r.when!r}")
+    I = "    "
+    L: list[str] = []
+    add = L.append
+
+    # ---- the RK4 body (generated first: it decides which reciprocals are needed) ----------
+    body: list[str] = []
+    for n in p.state_names:
+        body.append(f"s0_{n} = x_{n}")
+    for a in plan.prologue:
+        body += plan.assign(f"a_{a}", a, "0")
+    rk: list[str] = []
+    for st, prev in (("1", None), ("2", ("dt2", "k1")), ("3", ("dt2", "k2")), ("4", ("dt", "k3"))):
+        for n in p.state_names:
+            rk.append(f"s{st}_{n} = x_{n}" if prev is None else f"s{st}_{n} = x_{n} + {prev[0]} * {prev[1]}_{n}")
+        for a in plan.in_stages:
+            rk += plan.assign(f"a_{a}", a, st)
+        for s_ in p.states:
+            rk += plan.assign(f"k{st}_{s_.name}", s_.name, st, deriv=True)
+    for n in p.state_names:
+        rk.append(f"X[{sidx[n]}, w] = x_{n} + dt6 * (k1_{n} + 2.0 * k2_{n} + 2.0 * k3_{n} + k4_{n})")
+    for j, sl in enumerate(spec.slots):
+        if sl.kind == "state":
+            rk.append(f"X[{sidx[sl.target]}, w] = v_{j} if o_{j} else X[{sidx[sl.target]}, w]")
+    names0 = plan.names("0")
+    recips = [f"inv_{n} = 1.0 / {names0[n]}" for n in sorted(plan.used, key=list(names0).index)]
+
+    prologue: list[str] = []
+    for n in p.parameter_names:
+        prologue.append(f"p_{n} = P[{pidx[n]}, w]")
+    for i, f in enumerate(p.fault_ids):
+        prologue.append(f"f_{f} = FM[{i}, w] if (t >= FT0[{i}, w] and t < FT1[{i}, w]) else 0.0")
+    for j, sl in enumerate(spec.slots):
+        prologue.append(f"o_{j} = t >= OT0[{j}, w] and t < OT1[{j}, w]")
+        prologue.append(f"v_{j} = OV[{j}, w]")
+        if sl.kind == "parameter":
+            prologue.append(f"p_{sl.target} = v_{j} if o_{j} else p_{sl.target}")
+    for i, _ in enumerate(spec.replacements):
+        k = len(spec.slots) + i
+        prologue.append(f"r_{i} = t >= OT0[{k}, w] and t < OT1[{k}, w]")
+    for n in p.input_names:
+        prologue.append(f"u_{n} = " + ("U[w]" if n == p.actuator else f"e_{n}"))
+    for j, sl in enumerate(spec.slots):
+        if sl.kind == "input":
+            prologue.append(f"u_{sl.target} = v_{j} if o_{j} else u_{sl.target}")
+    for n in p.state_names:
+        prologue.append(f"x_{n} = X[{sidx[n]}, w]")
+    for j, sl in enumerate(spec.slots):
+        if sl.kind == "state":
+            prologue.append(f"x_{sl.target} = v_{j} if o_{j} else x_{sl.target}")
+    # reciprocals of parameters/faults/inputs first; those of step-constant algebraics after
+    # the prologue algebraics (which `body` computes)
+    alg_recips = [r for r in recips if r.split(" = ")[0][4:] in p.algebraic_names]
+    base_recips = [r for r in recips if r not in alg_recips]
+    world_body = prologue + base_recips + body + alg_recips + rk
+
+    # ---- module header -----------------------------------------------------------------------
+    add("# generated by counterfault.sim.codegen; do not edit")
+    add(f"# plant: {p.name}; format {KERNEL_FORMAT}")
+    add("import math")
+    add("from numba import njit, prange, uint64")
+    add("from counterfault.sim.mathfn import " + ", ".join(sorted(set(COMPILED.values()))))
+    add("")
+    add("")
+    args = (
+        "X, P, FM, FT0, FT1, OV, OT0, OT1, grp, EXO, REF, OL, NZ, SENS, Y, U, CI,"
+        " ACC, REC, SP, CP, DIV, k0, n, dt, rec_j0"
+    )
+    add('@njit(cache=True, parallel=True, nogil=True, error_model="numpy")')
+    add(f"def advance({args}, chunk):")
+    add(f"{I}W = X.shape[1]")
+    add(f"{I}nchunk = (W + chunk - 1) // chunk")
+    add(f"{I}for c in prange(nchunk):")
+    add(f"{I*2}_chunk({args}, c * chunk, min(W, c * chunk + chunk))")
+    add("")
+    add("")
+    add('@njit(cache=True, nogil=True, error_model="numpy")')
+    add(f"def _chunk({args}, wa, wb):")
+    add(f"{I}# unsigned world indices: numba then emits no negative-index wraparound, which")
+    add(f"{I}# would stop LLVM from vectorising the loops over worlds")
+    add(f"{I}uwa = uint64(wa)")
+    add(f"{I}uwb = uint64(wb)")
+    add(f"{I}Ts = DIV[{ctrl_col}] * dt")
+    add(f"{I}dt2 = 0.5 * dt")
+    add(f"{I}dt6 = dt / 6.0")
+    # event phase counters (blocks start at multiples of every divisor, so phase 0 = sample)
+    for e in range(ns + 2):
+        add(f"{I}c{e} = 0")
+        add(f"{I}j{e} = 0")
+    add(f"{I}for kk in range(n):")
+    b = I * 2
+    bb = b + I * 2
+    add(f"{b}t = (k0 + kk) * dt")
+    add(f"{b}jc = j{ctrl_col} - 1 if c{ctrl_col} != 0 else j{ctrl_col}")
+    for n in exo_inputs:
+        add(f"{b}e_{n} = EXO[{exo_inputs.index(n)}, kk]")
+
+    def sensor_block(si: int) -> None:
+        s_ = sensors[si]
+        add(f"{b}if c{si} == 0:")
+        add(f"{b}{I}for w in range(uwa, uwb):")
+        if s_.signal in sidx:
+            v = f"X[{sidx[s_.signal]}, w]"
+        elif s_.signal == p.actuator:
+            v = "U[w]"
+        else:
+            v = f"e_{s_.signal}"
+        add(f"{bb}v = {v}")
+        add(f"{bb}q = SENS[{si}, 1]")
+        add(f"{bb}if q > 0.0:")
+        add(f"{bb}{I}v = SENS[{si}, 2] + q * math.floor((v - SENS[{si}, 2]) / q)")
+        add(f"{bb}Y[{si}, w] = v + SENS[{si}, 0] * NZ[grp[w], {si}, j{si}]")
+
+    # state sensors, then the controller, then input sensors (which see the new command)
+    for si, s_ in enumerate(sensors):
+        if s_.signal in sidx:
+            sensor_block(si)
+    ci = snames.index(p.controlled)
+    add(f"{b}if c{ctrl_col} == 0:")
+    add(f"{b}{I}jc = j{ctrl_col}")
+    add(f"{b}{I}umax = CP[4]")
+    add(f"{b}{I}for w in range(uwa, uwb):")
+    add(f"{bb}if CP[5] > 0.5:")
+    add(f"{bb}{I}e = REF[0, jc] - Y[{ci}, w]")
+    add(f"{bb}{I}v = CP[0] * e + CI[w] + CP[2] * REF[2, jc] + CP[3] * REF[1, jc]")
+    add(f"{bb}{I}vs = min(max(v, -umax), umax)")
+    add(f"{bb}{I}# anti-windup by clamping: no integration while saturated and pushing further")
+    add(f"{bb}{I}if not ((v > umax and e > 0.0) or (v < -umax and e < 0.0)):")
+    add(f"{bb}{I*2}CI[w] = min(max(CI[w] + CP[1] * Ts * e, -umax), umax)")
+    add(f"{bb}{I}U[w] = vs")
+    add(f"{bb}else:")
+    add(f"{bb}{I}U[w] = min(max(OL[jc], -umax), umax)")
+    for si, s_ in enumerate(sensors):
+        if s_.signal not in sidx:
+            sensor_block(si)
+
+    # streamed reductions, grouped by sampling event
+    rnames = {n: f"X[{i}, w]" for n, i in sidx.items()}
+    rnames.update({s_.name: f"Y[{i}, w]" for i, s_ in enumerate(sensors)})
+    rnames.update({n: f"SP[{i}]" for i, n in enumerate(spec.symptom_params)})
+    rnames["ref"] = "REF[0, jc]"
+    rnames["err"] = f"(REF[0, jc] - Y[{ci}, w])"
+    rnames["u_cmd"] = "U[w]"
+    events: dict[str, list[int]] = {}
+    for ri, r in enumerate(spec.reductions):
+        events.setdefault(r.when, []).append(ri)
+    for when, idxs in events.items():
+        col = ctrl_col if when == "control" else snames.index(when)
+        add(f"{b}if c{col} == 0:")
+        add(f"{b}{I}for w in range(uwa, uwb):")
+        for ri in idxs:
+            r = spec.reductions[ri]
+            try:
+                ex = Expression(r.expr).rename(rnames, COMPILED)
+                mk = Expression(r.mask).rename(rnames, COMPILED) if r.mask else None
+            except KeyError as exc:
+                raise ValueError(f"reduction {r.name!r} reads unknown name {exc}") from None
+            add(f"{bb}rv = {ex}")
+            upd = (
+                f"ACC[{ri}, w] += rv"
+                if r.kind == "sum"
+                else f"ACC[{ri}, w] = rv if rv > ACC[{ri}, w] else ACC[{ri}, w]"
+            )
+            if mk:
+                add(f"{bb}if {mk}:")
+                add(f"{bb}{I}{upd}")
+            else:
+                add(f"{bb}{upd}")
+
+    # decimated recording
+    add(f"{b}if DIV[{rec_col}] > 0 and c{rec_col} == 0:")
+    add(f"{b}{I}jr = rec_j0 + j{rec_col}")
+    add(f"{b}{I}for w in range(uwa, uwb):")
+    col = 0
+    for n in p.state_names:
+        add(f"{bb}REC[w, {col}, jr] = X[{sidx[n]}, w]")
+        col += 1
+    for n in p.input_names:
+        add(f"{bb}REC[w, {col}, jr] = " + ("U[w]" if n == p.actuator else f"e_{n}"))
+        col += 1
+    for si in range(ns):
+        add(f"{bb}REC[w, {col}, jr] = Y[{si}, w]")
+        col += 1
+    add(f"{bb}REC[w, {col}, jr] = REF[0, jc]")
+
+    # advance the event counters
+    for e in range(ns + 2):
+        add(f"{b}if c{e} == 0:")
+        add(f"{b}{I}j{e} += 1")
+        add(f"{b}c{e} += 1")
+        add(f"{b}if c{e} >= DIV[{e}]:")
+        add(f"{b}{I}c{e} = 0")
+
+    # the RK4 step, worlds innermost (the vectorised loop)
+    add(f"{b}for w in range(uwa, uwb):")
+    for line in world_body:
+        add(b + I + line)
+    return "\n".join(L) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------
+def reference_rhs(spec: KernelSpec) -> Callable[..., list[float]]:
+    """A plain-Python right-hand side with libm functions, for the independent solver.
+
+    ``rhs(x, p, f, u, t)`` takes dicts (state, parameters, effective fault magnitudes, inputs)
+    and returns the derivatives in state order.  Slots and replacements are not supported here.
+    """
+    p = spec.plant
+    names = {n: n for n in p.parameter_names + p.fault_ids + p.input_names + p.state_names}
+    names.update({n: n for n in p.algebraic_names})
+    fn = {k: f"_F_{k}" for k in REFERENCE}
+    body = []
+    for n in p.parameter_names:
+        body.append(f"{n} = _p[{n!r}]")
+    for n in p.fault_ids:
+        body.append(f"{n} = _f.get({n!r}, 0.0)")
+    for n in p.input_names:
+        body.append(f"{n} = _u[{n!r}]")
+    for i, n in enumerate(p.state_names):
+        body.append(f"{n} = _x[{i}]")
+    mech = p.mechanisms()
+    for a in p.algebraic_order():
+        body.append(f"{a} = {mech[a].rename(names, fn)}")
+    body.append("return [" + ", ".join(s.derivative.rename(names, fn) for s in p.states) + "]")
+    src = "def rhs(_x, _p, _f, _u):\n" + textwrap.indent("\n".join(body), "    ") + "\n"
+    ns: dict[str, object] = {f"_F_{k}": v for k, v in REFERENCE.items()}
+    exec(compile(src, f"<reference rhs {p.name}>", "exec"), ns)
+    return ns["rhs"]  # type: ignore[return-value]
