@@ -1,0 +1,324 @@
+"""The simulator: builds the batch arrays from worlds and steps them through the kernel.
+
+Exogenous inputs (reference, load, ambient, measurement noise) are produced here once per block
+and handed to every world of the batch: worlds provably share them because there is only one
+copy.  The run advances in blocks (about a second of simulated time), which bounds memory
+(noise and inputs for one block only), gives progress, and lets a run start from any state and
+any time.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from counterfault.control.controller import Controller, OpenLoop, PIController
+from counterfault.control.profiles import Constant, Profile
+from counterfault.scm.interventions import ReplaceMechanism, SetParameter, SetVariable, World
+from counterfault.scm.model import Plant
+from counterfault.sensors.measurement import NoiseStreams, SensorConfig
+from counterfault.sim.codegen import KernelSpec, Reduction, Replacement, Slot, kernel, reference_rhs
+from counterfault.sim.result import BatchResult
+from counterfault.sim.stability import StabilityError, check_dt
+
+ZERO_C = 273.15
+
+
+@dataclass(frozen=True)
+class Exogenous:
+    """Exogenous inputs shared by all worlds: reference angle [rad], load [N m], ambient [K]."""
+
+    reference: Profile = Constant(0.0)
+    load: Profile = Constant(0.0)
+    ambient: Profile = Constant(25.0 + ZERO_C)
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    """Integration and storage settings.
+
+    ``dt`` [s] is the RK4 step; every sampling period must be a whole number of steps.
+    ``record_rate`` [Hz] stores true states, inputs and measurements (None: store nothing,
+    only the streamed reductions).  ``hold`` names algebraic variables evaluated once per step
+    instead of at each RK4 stage.  ``t0`` [s] is the start time (a run may start anywhere).
+    """
+
+    duration: float
+    dt: float = 1e-4
+    record_rate: float | None = 1000.0
+    check_stability: bool = True
+    allow_unstable: bool = False
+    hold: frozenset[str] = frozenset()
+    t0: float = 0.0
+    chunk: int = 64
+    block_seconds: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f"duration must be > 0 s, got {self.duration!r}")
+        if not (math.isfinite(self.dt) and 0 < self.dt <= 1e-2):
+            raise ValueError(f"dt must be in (0, 0.01] s, got {self.dt!r}")
+        if self.record_rate is not None and not self.record_rate > 0:
+            raise ValueError(f"record_rate must be > 0 Hz, got {self.record_rate!r}")
+        if not self.t0 >= 0:
+            raise ValueError(f"t0 must be >= 0 s, got {self.t0!r}")
+        object.__setattr__(self, "hold", frozenset(self.hold))
+
+
+def _divisor(rate: float, dt: float, what: str) -> int:
+    ratio = 1.0 / (rate * dt)
+    d = int(round(ratio))
+    if d < 1 or abs(ratio - d) > 1e-6 * ratio:
+        raise ValueError(
+            f"{what}: the sampling period 1/{rate:g} Hz is not a whole number of steps of"
+            f" dt = {dt:g} s"
+        )
+    return d
+
+
+@dataclass
+class Batch:
+    """The arrays a kernel call reads (one column per world)."""
+
+    spec: KernelSpec
+    X: np.ndarray
+    P: np.ndarray
+    FM: np.ndarray
+    FT0: np.ndarray
+    FT1: np.ndarray
+    OV: np.ndarray
+    OT0: np.ndarray
+    OT1: np.ndarray
+    grp: np.ndarray
+    stiffest: list[float] = field(default_factory=list)
+
+
+def build_batch(
+    plant: Plant,
+    worlds: Sequence[World],
+    exo: Exogenous,
+    options: SimOptions,
+    reductions: Sequence[Reduction] = (),
+    symptom_params: Sequence[str] = (),
+) -> Batch:
+    """Validate the worlds, derive the kernel structure and fill the per-world arrays."""
+    if not worlds:
+        raise ValueError("no worlds to simulate")
+    names = [w.name for w in worlds]
+    for w in worlds:
+        w.validate(plant)
+    slots: list[Slot] = []
+    reps: list[Replacement] = []
+    kind_of = {n: "state" for n in plant.state_names}
+    kind_of.update({n: "algebraic" for n in plant.algebraic_names})
+    kind_of.update({n: "input" for n in plant.input_names})
+    for w in worlds:
+        for iv in w.interventions:
+            if isinstance(iv, SetVariable):
+                s = Slot(iv.variable, kind_of[iv.variable])
+            elif isinstance(iv, SetParameter):
+                if iv.start == 0.0 and iv.end == math.inf:
+                    continue  # a plain parameter value: folded into P, no slot
+                s = Slot(iv.parameter, "parameter")
+            elif isinstance(iv, ReplaceMechanism):
+                r = Replacement(iv.variable, iv.expr)
+                if r not in reps:
+                    reps.append(r)
+                continue
+            else:  # pragma: no cover
+                raise TypeError(iv)
+            if s not in slots:
+                slots.append(s)
+    unknown_hold = [h for h in options.hold if h not in plant.algebraic_names]
+    if unknown_hold:
+        raise ValueError(f"hold: {unknown_hold} are not algebraic variables of {plant.name}")
+    spec = KernelSpec(
+        plant,
+        slots=tuple(slots),
+        replacements=tuple(reps),
+        hold=frozenset(options.hold),
+        reductions=tuple(reductions),
+        symptom_params=tuple(symptom_params),
+    )
+    W = len(worlds)
+    nx, npar, nf = len(plant.states), len(plant.parameters), len(plant.faults)
+    no = max(1, len(slots) + len(reps))
+    X = np.zeros((nx, W))
+    P = np.zeros((npar, W))
+    FM = np.zeros((nf, W))
+    FT0 = np.zeros((nf, W))
+    FT1 = np.full((nf, W), np.inf)
+    OV = np.zeros((no, W))
+    OT0 = np.full((no, W), np.inf)
+    OT1 = np.full((no, W), np.inf)
+    grp = np.array([w.group for w in worlds], dtype=np.int64)
+    t0 = options.t0
+    u0 = {
+        "T_a": float(exo.ambient(t0)),
+        "M_L": float(exo.load(t0)),
+        plant.actuator: 0.0,
+    }
+    rhs = reference_rhs(spec)
+    stiffest: list[float] = []
+    for c, w in enumerate(worlds):
+        params = dict(w.parameters)
+        for iv in w.interventions:
+            if isinstance(iv, SetParameter) and iv.start == 0.0 and iv.end == math.inf:
+                params[iv.parameter] = float(iv.value)
+        for i, n in enumerate(plant.parameter_names):
+            P[i, c] = params[n]
+        fidx = {f: i for i, f in enumerate(plant.fault_ids)}
+        for f in w.faults:
+            FM[fidx[f.id], c] = f.magnitude
+            FT0[fidx[f.id], c] = f.start
+            FT1[fidx[f.id], c] = f.end
+        for iv in w.interventions:
+            if isinstance(iv, SetVariable):
+                j = slots.index(Slot(iv.variable, kind_of[iv.variable]))
+                OV[j, c], OT0[j, c], OT1[j, c] = iv.value, iv.start, iv.end
+            elif isinstance(iv, SetParameter) and not (iv.start == 0.0 and iv.end == math.inf):
+                j = slots.index(Slot(iv.parameter, "parameter"))
+                OV[j, c], OT0[j, c], OT1[j, c] = iv.value, iv.start, iv.end
+            elif isinstance(iv, ReplaceMechanism):
+                j = len(slots) + reps.index(Replacement(iv.variable, iv.expr))
+                OT0[j, c], OT1[j, c] = iv.start, iv.end
+        init = dict(w.initial or {})
+        bad = [k for k in init if k not in plant.state_names]
+        if bad:
+            raise ValueError(f"world {w.name!r}: initial state names {bad} are not states")
+        for i, s in enumerate(plant.state_names):
+            X[i, c] = float(init[s]) if s in init else plant.initial[s](params, u0)
+        if options.check_stability:
+            fm = {f.id: f.magnitude for f in w.faults}
+            variants = [params]
+            for iv in w.interventions:
+                if isinstance(iv, SetParameter) and not (iv.start == 0.0 and iv.end == math.inf):
+                    variants.append({**params, iv.parameter: float(iv.value)})
+            for pv in variants:
+                try:
+                    mode = check_dt(plant, rhs, options.dt, w.name, pv, fm, u0)
+                    stiffest.append(mode.dt_max)
+                except StabilityError as exc:
+                    if not options.allow_unstable:
+                        raise
+                    warnings.warn(str(exc), RuntimeWarning, stacklevel=3)
+    if len(set(names)) != len(names):
+        raise ValueError(f"world names must be unique, got {names}")
+    return Batch(spec, X, P, FM, FT0, FT1, OV, OT0, OT1, grp, stiffest)
+
+
+def simulate(
+    plant: Plant,
+    worlds: Sequence[World],
+    *,
+    controller: Controller | None = None,
+    exogenous: Exogenous | None = None,
+    options: SimOptions,
+    sensors: SensorConfig | None = None,
+    seeds: Sequence[int] = (0,),
+    reductions: Sequence[Reduction] = (),
+    symptom_params: Mapping[str, float] | None = None,
+    nominal: Mapping[str, float] | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> BatchResult:
+    """Simulate ``worlds`` together; they share exogenous inputs and noise (per group).
+
+    ``nominal`` are the controller's design parameters (feed-forward gains); by default the
+    first world's.  ``seeds[g]`` seeds noise group ``g``.  ``progress(done, total)`` is called
+    after each block with step counts.
+    """
+    controller = controller if controller is not None else PIController()
+    exo = exogenous if exogenous is not None else Exogenous()
+    sensors = sensors if sensors is not None else SensorConfig()
+    sp = dict(symptom_params or {})
+    batch = build_batch(plant, worlds, exo, options, reductions, list(sp))
+    ngroups = int(batch.grp.max()) + 1
+    if len(seeds) < ngroups:
+        raise ValueError(f"{ngroups} noise groups need {ngroups} seeds, got {len(seeds)}")
+    dt = options.dt
+    sens = list(plant.sensors)
+    divs = [_divisor(s.rate, dt, f"sensor {s.name!r}") for s in sens]
+    ctrl_div = divs[[s.name for s in sens].index(plant.controlled)]
+    rec_div = _divisor(options.record_rate, dt, "record_rate") if options.record_rate else 0
+    all_divs = divs + [ctrl_div] + ([rec_div] if rec_div else [])
+    lcm = 1
+    for d in all_divs:
+        lcm = lcm * d // math.gcd(lcm, d)
+    k_start = int(round(options.t0 / dt))
+    if k_start % lcm:
+        raise ValueError(f"t0 = {options.t0!r} s must be a multiple of {lcm * dt:g} s")
+    n_total = int(round(options.duration / dt))
+    W = len(worlds)
+    # block length: ~block_seconds, a multiple of every divisor, noise buffer <= ~64 MB
+    per_step_noise = ngroups * len(sens) * 8
+    max_steps = max(lcm, int(64e6 / per_step_noise) // lcm * lcm)
+    block = max(lcm, min(max_steps, int(round(options.block_seconds / dt)) // lcm * lcm))
+
+    noms = dict(nominal) if nominal is not None else dict(worlds[0].parameters)
+    CP = controller.gains(noms)
+    offsets = {plant.controlled: float(batch.X[plant.state_names.index(plant.sensor(plant.controlled).signal), 0])}
+    SENS = sensors.table(plant, offsets)
+    SP = np.array([sp[k] for k in sp] or [0.0])
+    DIV = np.array(divs + [ctrl_div, rec_div], dtype=np.int64)
+    streams = NoiseStreams(list(seeds)[:ngroups], len(sens))
+    acc = np.zeros((max(1, len(reductions)), W))
+    for i, r in enumerate(reductions):
+        acc[i] = -np.inf if r.kind == "max" else 0.0
+    n_rec = (n_total + rec_div - 1) // rec_div if rec_div else 0
+    channels = batch.spec.record_channels
+    REC = np.zeros((W, len(channels), n_rec)) if rec_div else np.zeros((W, len(channels), 1))
+    Y = np.zeros((len(sens), W))
+    U = np.zeros(W)
+    CI = np.zeros(W)
+    NZ = np.zeros((ngroups, len(sens), block // min(divs)))
+    exo_inputs = [u for u in plant.input_names if u != plant.actuator]
+    profiles = {"M_L": exo.load, "T_a": exo.ambient}
+    adv = kernel(batch.spec)
+    ol = controller.voltage if isinstance(controller, OpenLoop) else None
+    done = 0
+    rec_j = 0
+    while done < n_total:
+        n = min(block, n_total - done)
+        k0 = k_start + done
+        t_steps = (k0 + np.arange(n)) * dt
+        EXO = np.empty((max(1, len(exo_inputs)), n))
+        for i, name in enumerate(exo_inputs):
+            EXO[i] = profiles[name](t_steps)
+        nt = (n + ctrl_div - 1) // ctrl_div
+        t_ticks = (k0 + ctrl_div * np.arange(nt)) * dt
+        REF = np.stack(exo.reference.evaluate(t_ticks))
+        OL = ol(t_ticks) if ol is not None else np.zeros(nt)
+        counts = [(n + d - 1) // d for d in divs]
+        streams.block(counts, NZ)
+        adv(
+            batch.X, batch.P, batch.FM, batch.FT0, batch.FT1, batch.OV, batch.OT0, batch.OT1,
+            batch.grp, EXO, np.ascontiguousarray(REF), OL, NZ, SENS, Y, U, CI, acc, REC, SP,
+            CP, DIV, k0, n, dt, rec_j, options.chunk,
+        )
+        done += n
+        if rec_div:
+            rec_j += (n + rec_div - 1) // rec_div
+        if progress is not None:
+            progress(done, n_total)
+    rec_t = (k_start + rec_div * np.arange(n_rec)) * dt if rec_div else np.zeros(0)
+    sample_counts = {s.name: (n_total + d - 1) // d for s, d in zip(sens, divs, strict=True)}
+    sample_counts["control"] = (n_total + ctrl_div - 1) // ctrl_div
+    return BatchResult(
+        plant=plant,
+        worlds=tuple(worlds),
+        dt=dt,
+        t0=options.t0,
+        duration=n_total * dt,
+        channels=channels,
+        time=rec_t,
+        records=REC if rec_div else None,
+        reductions={r.name: acc[i].copy() for i, r in enumerate(reductions)},
+        sample_counts=sample_counts,
+        final_state={s: batch.X[i].copy() for i, s in enumerate(plant.state_names)},
+        controller_state={"integrator": CI.copy(), "command": U.copy()},
+        stiffest_dt_max=min(batch.stiffest) if batch.stiffest else math.nan,
+    )
