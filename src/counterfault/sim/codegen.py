@@ -37,8 +37,8 @@ class Reduction:
     """A streamed reduction, accumulated in the kernel at each sample of ``when``.
 
     ``when`` is a sensor name or ``"control"`` (controller ticks).  ``expr`` and ``mask`` may
-    read sensor names (the measured value), state names (the true state), ``ref`` (reference
-    angle), ``err`` (ref minus the controlled measurement), ``u_cmd`` (actuator command) and
+    read ``<sensor>_meas`` (the last measured value), state names (the true state), ``ref``
+    (reference angle), ``err`` (ref minus the controlled measurement), ``u_cmd`` (actuator command) and
     symptom parameters (runtime scalars).  ``kind`` is ``sum`` or ``max``.
     """
 
@@ -364,7 +364,7 @@ def generate_source(spec: KernelSpec) -> str:
 
     # streamed reductions, grouped by sampling event
     rnames = {n: f"X[{i}, w]" for n, i in sidx.items()}
-    rnames.update({s_.name: f"Y[{i}, w]" for i, s_ in enumerate(sensors)})
+    rnames.update({f"{s_.name}_meas": f"Y[{i}, w]" for i, s_ in enumerate(sensors)})
     rnames.update({n: f"SP[{i}]" for i, n in enumerate(spec.symptom_params)})
     rnames["ref"] = "REF[0, jc]"
     rnames["err"] = f"(REF[0, jc] - Y[{ci}, w])"

@@ -1,0 +1,44 @@
+"""counterfault: counterfactual fault responsibility in dynamical systems.
+
+The public API, importable from here (heavy dependencies load only when used)::
+
+    from counterfault import load_scenario, explain, simulate
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__version__ = "0.1.0"
+
+_API = {
+    "load_scenario": "counterfault.io.scenario",
+    "parse_scenario": "counterfault.io.scenario",
+    "Scenario": "counterfault.io.scenario",
+    "ScenarioError": "counterfault.io.scenario",
+    "explain": "counterfault.responsibility.analysis",
+    "Explanation": "counterfault.responsibility.analysis",
+    "simulate": "counterfault.sim.engine",
+    "SimOptions": "counterfault.sim.engine",
+    "Exogenous": "counterfault.sim.engine",
+    "StabilityError": "counterfault.sim.stability",
+    "World": "counterfault.scm.interventions",
+    "Fault": "counterfault.scm.interventions",
+    "SetVariable": "counterfault.scm.interventions",
+    "SetParameter": "counterfault.scm.interventions",
+    "ReplaceMechanism": "counterfault.scm.interventions",
+    "dc_motor": "counterfault.plants",
+    "PIController": "counterfault.control.controller",
+    "OpenLoop": "counterfault.control.controller",
+    "SensorConfig": "counterfault.sensors.measurement",
+}
+
+__all__ = sorted(_API) + ["__version__"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _API:
+        import importlib
+
+        return getattr(importlib.import_module(_API[name]), name)
+    raise AttributeError(f"module 'counterfault' has no attribute {name!r}")

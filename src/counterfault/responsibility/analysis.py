@@ -1,0 +1,266 @@
+"""Counterfactual fault responsibility (paper §3.3, eqs. 11-13 and 19).
+
+Abduction is trivial here (the simulated factual state is known, as in the paper); action is
+building the worlds do(S = 0) for each removal set S; prediction is simulating them together,
+sharing initial state, inputs and noise, with the controller recomputed in each.  Scores are
+compared with the factual world: R_{i->s} = S_s(fact) - S_s(-i) (eq. 13); a fault set is
+*necessary* for an event that happens in the factual world and not without it (eq. 19); it
+*contributes severity* when its removal lowers the peak winding temperature by more than the
+threshold (5 K) or, for the angle ripple, lowers J_angle.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from counterfault.io.scenario import Scenario
+from counterfault.responsibility.worlds import counterfactual_worlds, removal_sets
+from counterfault.scm.interventions import World
+from counterfault.sim.engine import simulate
+from counterfault.sim.result import BatchResult
+from counterfault.symptoms.scores import REDUCTIONS, ScoreSettings, events, scores
+
+EVENT_WORDS = {
+    "winding_overheat": "winding overheating",
+    "housing_overheat": "housing overheating",
+    "angle_ripple": "the angle-synchronous ripple",
+}
+
+
+@dataclass(frozen=True)
+class Branch:
+    """One world of the comparison with its scores and events."""
+
+    name: str
+    removed: tuple[str, ...]
+    scores: dict[str, float]
+    events: dict[str, bool]
+    negative_control: bool
+    identical_to_factual: bool | None  # bit for bit (negative controls only)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "removed": list(self.removed),
+            "max_Tw_C": self.scores["max_Tw_C"],
+            "max_Th_C": self.scores["max_Th_C"],
+            "rmse_theta": self.scores["rmse_theta"],
+            "scores": dict(self.scores),
+            "events": dict(self.events),
+            "negative_control": self.negative_control,
+            "identical_to_factual": self.identical_to_factual,
+        }
+
+
+@dataclass(frozen=True)
+class Verdict:
+    fault: str
+    removed: tuple[str, ...]
+    symptom: str
+    necessary: bool
+    severity: float
+    contributes: bool
+    negative_control: bool
+    text: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "fault": self.fault,
+            "removed": list(self.removed),
+            "symptom": self.symptom,
+            "necessary": self.necessary,
+            "severity": self.severity,
+            "contributes": self.contributes,
+            "negative_control": self.negative_control,
+            "text": self.text,
+        }
+
+
+@dataclass(frozen=True)
+class Explanation:
+    """The result of a counterfactual comparison; renders itself (see counterfault.report)."""
+
+    scenario: str
+    dt: float
+    settings: ScoreSettings
+    branches: tuple[Branch, ...]
+    verdicts: tuple[Verdict, ...]
+    result: BatchResult = field(repr=False)
+    symptoms: tuple[str, ...] = ("thermal", "angle")
+
+    @property
+    def factual(self) -> Branch:
+        return self.branches[0]
+
+    def branch(self, name: str) -> Branch:
+        for b in self.branches:
+            if b.name == name:
+                return b
+        raise KeyError(name)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "scenario": self.scenario,
+            "dt": self.dt,
+            "symptoms": list(self.symptoms),
+            "temperature_source": "T_w and T_h from the model (T_w is not measured)",
+            "branches": [b.to_dict() for b in self.branches],
+            "verdicts": [v.to_dict() for v in self.verdicts],
+        }
+
+
+def settings_from(scenario: Scenario) -> ScoreSettings:
+    an = scenario.analysis
+    assert an is not None
+    th, w = an.thresholds, an.weights
+    return ScoreSettings(
+        Tw_lim_C=th.Tw_lim_C,
+        Th_lim_C=th.Th_lim_C,
+        R_theta_lim=th.R_theta_lim,
+        R_I_lim=th.R_I_lim,
+        saturation_fraction=th.saturation_fraction,
+        severity_dTw_C=th.severity_dTw_C,
+        u_max=scenario.controller.u_max,
+        diag_theta0=an.sector.theta0,
+        diag_delta=math.radians(an.sector.delta_deg),
+        angle="angle" in an.symptoms,
+        housing="housing" in an.symptoms,
+        w_track=w.track,
+        w_current=w.current,
+        w_saturation=w.saturation,
+        w_thermal=w.thermal,
+        w_angle=w.angle,
+    )
+
+
+def explain(
+    scenario: Scenario,
+    *,
+    dt: float | None = None,
+    record_rate: float | None | str = "analysis",
+    progress: Callable[[int, int], None] | None = None,
+    parameters: dict[str, float] | None = None,
+    counterfactual_parameters: dict[str, float] | None = None,
+    seed: int | None = None,
+) -> Explanation:
+    """Simulate the factual world and every removal world together, then compare.
+
+    ``parameters`` replaces the factual world's parameters (a drawn "real" motor);
+    ``counterfactual_parameters``, if given, are used by the removal worlds instead (the
+    analyst's model, for the mismatch study), and a ``model:factual`` world with those
+    parameters and the factual faults is added beside the real one.
+    """
+    if scenario.analysis is None:
+        raise ValueError(f"scenario {scenario.name!r} has no [analysis] section")
+    plant = scenario.build_plant()
+    sets = removal_sets(scenario, plant)
+    factual = scenario.factual_world(plant, parameters)
+    if counterfactual_parameters is None:
+        worlds = counterfactual_worlds(factual, sets)
+    else:
+        model = World("model:factual", counterfactual_parameters, factual.faults,
+                      factual.interventions, initial=factual.initial)
+        worlds = [factual, model] + [model.without(s) for s in sets]
+    st = settings_from(scenario)
+    opts = scenario.options(
+        scenario.analysis.record_rate if record_rate == "analysis" else record_rate  # type: ignore[arg-type]
+    )
+    if dt is not None:
+        from dataclasses import replace
+
+        opts = replace(opts, dt=dt)
+    res = simulate(
+        plant,
+        worlds,
+        controller=scenario.controller.build(),
+        exogenous=scenario.exogenous(),
+        options=opts,
+        sensors=scenario.sensors.build(),
+        seeds=(scenario.seed if seed is None else seed,),
+        reductions=REDUCTIONS,
+        symptom_params=st.symptom_params(),
+        nominal=scenario.nominal_parameters(plant),
+        progress=progress,
+    )
+    return compare(scenario.name, res, st, tuple(scenario.analysis.symptoms))
+
+
+def _identical(res: BatchResult, a: int, b: int) -> bool:
+    same = all(np.array_equal(v[a], v[b]) for v in res.reductions.values())
+    same &= all(np.array_equal(v[a], v[b]) for v in res.final_state.values())
+    if res.records is not None:
+        same &= bool(np.array_equal(res.records[a], res.records[b]))
+    return bool(same)
+
+
+def compare(
+    name: str, res: BatchResult, st: ScoreSettings, symptoms: tuple[str, ...]
+) -> Explanation:
+    """Scores, events and verdicts from a simulated batch (world 0 is the factual one)."""
+    fact_world = res.worlds[0]
+    active = set(fact_world.active)
+    # negative controls are compared with the world they were derived from: the factual one,
+    # or in a mismatch study the analyst's model of it
+    ref = res.names.index("model:factual") if "model:factual" in res.names else 0
+    branches = []
+    for w, world in enumerate(res.worlds):
+        sc = scores(res.reductions, w, st)
+        ev = events(sc, st)
+        removed = tuple(world.removed)
+        neg = bool(removed) and not (set(removed) & active)
+        branches.append(
+            Branch(world.name, removed, sc, ev, neg, _identical(res, ref, w) if neg else None)
+        )
+    base = branches[ref]
+    fact = branches[0]
+    ev_names = ["winding_overheat"]
+    if "housing" in symptoms:
+        ev_names.append("housing_overheat")
+    if "angle" in symptoms:
+        ev_names.append("angle_ripple")
+    verdicts = []
+    for b in branches:
+        if not b.removed:
+            continue
+        label = "+".join(b.removed)
+        for ev in ev_names:
+            verdicts.append(_verdict(label, b, fact, base, ev, st))
+    return Explanation(name, res.dt, st, tuple(branches), tuple(verdicts), res, symptoms)
+
+
+def _verdict(label: str, b: Branch, fact: Branch, base: Branch, ev: str, st: ScoreSettings) -> Verdict:
+    words = EVENT_WORDS[ev]
+    if ev == "angle_ripple":
+        severity = fact.scores["J_angle"] - b.scores["J_angle"]
+        contributes = severity > 0.0
+        unit = ""
+        sev_txt = f"J_angle {fact.scores['J_angle']:.3g} -> {b.scores['J_angle']:.3g}"
+    else:
+        key = "max_Tw_C" if ev == "winding_overheat" else "max_Th_C"
+        severity = fact.scores[key] - b.scores[key]
+        contributes = severity > st.severity_dTw_C
+        unit = " degC"
+        sym = "T_w" if ev == "winding_overheat" else "T_h"
+        sev_txt = f"peak {sym} {fact.scores[key]:.1f} -> {b.scores[key]:.1f} degC"
+    necessary = fact.events[ev] and not b.events[ev]
+    if b.negative_control:
+        same = "identical to the factual world bit for bit" if b.identical_to_factual else (
+            "NOT identical to the factual world: the comparison does not share its inputs"
+        )
+        text = f"{label} is inactive in the factual world (negative control): {same}"
+    elif not fact.events[ev]:
+        text = f"no {words} in the factual world: {label} has nothing to be necessary for ({sev_txt})"
+    elif necessary:
+        text = f"{label} is necessary for {words}: removing it prevents the event ({sev_txt})"
+    elif contributes:
+        amount = f"{severity:.1f}{unit}" if unit else f"{severity:.3g} of J_angle"
+        text = f"{label} adds {amount} of severity to {words} but is not necessary ({sev_txt})"
+    else:
+        text = f"{label} is neither necessary for nor adds severity to {words} ({sev_txt})"
+    return Verdict(label, b.removed, ev, necessary, float(severity), bool(contributes),
+                   b.negative_control, text)
