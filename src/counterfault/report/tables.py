@@ -1,0 +1,152 @@
+"""Tables of a counterfactual comparison: terminal (Rich), Markdown, CSV, JSON."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas as pd
+    from rich.table import Table
+
+    from counterfault.responsibility.analysis import Explanation
+
+#: (column title, key in Branch.scores or a callable) of the paper-style table.
+COLUMNS: list[tuple[str, str]] = [
+    ("max T_w [degC]", "max_Tw_C"),
+    ("max T_h [degC]", "max_Th_C"),
+    ("RMSE_theta [rad]", "rmse_theta"),
+    ("RMSE_theta,sec [rad]", "rmse_theta_in"),
+    ("J_T", "J_thermal"),
+    ("J_ang", "J_angle"),
+    ("J_tot", "J_total"),
+]
+
+
+def _fmt(v: float, key: str) -> str:
+    if isinstance(v, float) and math.isnan(v):
+        return "-"
+    if key.endswith("_C"):
+        return f"{v:.2f}"
+    if key.startswith("rmse"):
+        return f"{v:.4f}"
+    return f"{v:.3f}" if abs(v) < 10 else f"{v:.2f}"
+
+
+def columns(ex: Explanation) -> list[tuple[str, str]]:
+    cols = list(COLUMNS)
+    if "angle" not in ex.symptoms:
+        cols = [c for c in cols if c[1] not in ("rmse_theta_in", "J_angle")]
+    return cols
+
+
+def frame(ex: Explanation) -> pd.DataFrame:
+    """One row per world with every score and event (the CSV)."""
+    import pandas as pd
+
+    rows = []
+    for b in ex.branches:
+        row: dict[str, Any] = {"world": b.name, "removed": "+".join(b.removed) or "none"}
+        row.update(b.scores)
+        row.update({f"event_{k}": v for k, v in b.events.items()})
+        row["negative_control"] = b.negative_control
+        row["identical_to_factual"] = b.identical_to_factual
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _event_cells(ex: Explanation, b: Any) -> list[str]:
+    out = ["yes" if b.events["winding_overheat"] else "no"]
+    if "angle" in ex.symptoms:
+        out.append("yes" if b.events["angle_ripple"] else "no")
+    if b.removed:
+        prevented = [
+            k for k in ("winding_overheat", "angle_ripple")
+            if ex.factual.events[k] and not b.events[k]
+        ]
+        out.append(", ".join(p.replace("_", " ") for p in prevented) or "none")
+    else:
+        out.append("-")
+    return out
+
+
+def _event_titles(ex: Explanation) -> list[str]:
+    t = ["T_w event"]
+    if "angle" in ex.symptoms:
+        t.append("angle event")
+    return t + ["prevents"]
+
+
+#: short titles for an 80-column terminal
+_SHORT = {
+    "max_Tw_C": "Tw°C",
+    "max_Th_C": "Th°C",
+    "rmse_theta": "RMSEθ",
+    "rmse_theta_in": "RMSEθsec",
+    "J_thermal": "J_T",
+    "J_angle": "J_ang",
+    "J_total": "J_tot",
+}
+
+
+def rich_table(ex: Explanation) -> Table:
+    from rich import box
+    from rich.table import Table
+
+    t = Table(
+        title=f"{ex.scenario}: counterfactual fault removal (dt = {ex.dt:g} s)",
+        box=box.SIMPLE_HEAD,
+        caption="* negative control (fault inactive in the factual world)",
+        pad_edge=False,
+    )
+    t.add_column("world", no_wrap=True)
+    for _, key in columns(ex):
+        t.add_column(_SHORT[key], justify="right", no_wrap=True)
+    t.add_column("Tw ev")
+    if "angle" in ex.symptoms:
+        t.add_column("ang ev")
+    for b in ex.branches:
+        name = b.name + ("*" if b.negative_control else "")
+        if b.negative_control and not b.identical_to_factual:
+            name += " DIFFERS"
+        cells = [name] + [_fmt(b.scores[k], k) for _, k in columns(ex)]
+        cells.append("yes" if b.events["winding_overheat"] else "no")
+        if "angle" in ex.symptoms:
+            cells.append("yes" if b.events["angle_ripple"] else "no")
+        t.add_row(*cells)
+    return t
+
+
+def markdown(ex: Explanation) -> str:
+    cols = columns(ex)
+    head = ["world", "removed"] + [c for c, _ in cols] + _event_titles(ex)
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for b in ex.branches:
+        cells = [b.name, "+".join(b.removed) or "none"]
+        cells += [_fmt(b.scores[k], k) for _, k in cols]
+        cells += _event_cells(ex, b)
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    lines += [f"- {v.text}" for v in ex.verdicts]
+    return "\n".join(lines) + "\n"
+
+
+def write_all(ex: Explanation, out: Path) -> list[Path]:
+    """branches.csv, verdicts.csv, result.json and table.md in ``out``."""
+    import pandas as pd
+
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / "branches.csv", out / "verdicts.csv", out / "result.json", out / "table.md"]
+    frame(ex).to_csv(paths[0], index=False)
+    pd.DataFrame([v.to_dict() for v in ex.verdicts]).to_csv(paths[1], index=False)
+    paths[2].write_text(json.dumps(ex.to_dict(), indent=2, default=_json_default) + "\n")
+    paths[3].write_text(markdown(ex))
+    return paths
+
+
+def _json_default(o: Any) -> Any:
+    if hasattr(o, "item"):
+        return o.item()
+    raise TypeError(type(o))
