@@ -339,6 +339,15 @@ def generate_source(spec: KernelSpec) -> str:
         add(f"{bb}{I}v = SENS[{si}, 2] + q * math.floor((v - SENS[{si}, 2]) / q)")
         add(f"{bb}Y[{si}, w] = v + SENS[{si}, 0] * NZ[grp[w], {si}, j{si}]")
 
+    # do(x := c) on a state acts before anything reads the state in this step
+    state_slots = [(j, sl) for j, sl in enumerate(spec.slots) if sl.kind == "state"]
+    if state_slots:
+        add(f"{b}for w in range(uwa, uwb):")
+        for j, sl in state_slots:
+            r = sidx[sl.target]
+            add(f"{bb}if t >= OT0[{j}, w] and t < OT1[{j}, w]:")
+            add(f"{bb}{I}X[{r}, w] = OV[{j}, w]")
+
     # state sensors, then the controller, then input sensors (which see the new command)
     for si, s_ in enumerate(sensors):
         if s_.signal in sidx:

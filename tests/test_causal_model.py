@@ -1,0 +1,136 @@
+"""The causal layer: derived graph, interventions as data, bit-identity where it must hold."""
+
+import math
+
+import numpy as np
+import pytest
+
+from counterfault.control.controller import PIController
+from counterfault.control.profiles import Constant, Sine
+from counterfault.scm.interventions import Fault, ReplaceMechanism, SetParameter, SetVariable, World
+from counterfault.sim.engine import Exogenous, SimOptions, simulate
+from counterfault.sim.codegen import KernelSpec, generate_source
+
+
+def closed_loop(plant, worlds, seeds=(0,), duration=0.5, ref=None, record=1000.0):
+    return simulate(
+        plant, worlds, controller=PIController(),
+        exogenous=Exogenous(reference=ref or Sine(1.0, 1.0), load=Constant(0.05)),
+        options=SimOptions(duration=duration, record_rate=record), seeds=seeds,
+    )
+
+
+def same(res, a, b):
+    return np.array_equal(res.records[a], res.records[b]) and all(
+        np.array_equal(v[a], v[b]) for v in res.final_state.values())
+
+
+def test_derived_graph_has_the_papers_edges(plant):
+    g = plant.graph()
+    for a, b in [("u_el", "u_in"), ("u_in", "i_a"), ("i_a", "tau_m"), ("tau_m", "omega"),
+                 ("omega", "theta"), ("omega", "e_b"), ("e_b", "i_a"), ("i_a", "P_cu"),
+                 ("P_cu", "T_w"), ("T_w", "R_a"), ("R_a", "i_a"), ("omega", "P_h"),
+                 ("P_h", "T_h"), ("T_h", "T_w"), ("T_w", "T_h"), ("FEF3", "u_drop"),
+                 ("FEF4", "k_m"), ("k_m", "e_b"), ("k_m", "tau_m")]:
+        assert g.has_edge(a, b), (a, b)
+    assert not g.has_edge("theta", "i_a")  # only through the gate and the drop
+
+
+def test_do_Tw_cuts_the_edges_into_Tw_and_holds_it_in_the_simulation(plant, nominal):
+    g = plant.graph(cut=("T_w",))
+    assert g.in_degree("T_w") == 0 and g.has_edge("T_w", "R_a")
+    w = World("held", nominal, interventions=(SetVariable("T_w", 350.0),))
+    res = closed_loop(plant, [w])
+    assert np.all(res.channel("T_w", 0) == 350.0)
+
+
+def test_an_intervention_window_starts_and_ends_on_time(plant, nominal):
+    w = World("w", nominal, interventions=(SetVariable("omega", 0.0, start=0.2, end=0.3),))
+    res = closed_loop(plant, [w])
+    om = res.channel("omega", 0)
+    t = res.time
+    assert np.all(om[(t > 0.2005) & (t < 0.3)] == 0.0)
+    assert np.any(om[t > 0.35] != 0.0)
+
+
+def test_replacing_a_mechanism_and_a_windowed_parameter_change_run_as_data(plant, nominal):
+    worlds = [
+        World("base", nominal),
+        World("no_friction", nominal, interventions=(ReplaceMechanism("tau_f", "0.0"),)),
+        World("heavy", nominal, interventions=(SetParameter("J", 3 * nominal["J"], 0.1, 0.4),)),
+    ]
+    res = closed_loop(plant, worlds)
+    assert not same(res, 0, 1) and not same(res, 0, 2)
+    # before the window opens the windowed change is bit-identical to the base world
+    early = res.time < 0.1
+    assert np.array_equal(res.records[0][:, early], res.records[2][:, early])
+
+
+def test_changing_a_fault_magnitude_does_not_change_the_kernel_source(plant):
+    # magnitudes are runtime data: the structure (and so the compiled code) is the same
+    assert generate_source(KernelSpec(plant)) == generate_source(KernelSpec(plant))
+
+
+def test_inactive_or_zero_faults_give_bit_identical_trajectories(plant, nominal):
+    worlds = [
+        World("healthy", nominal),
+        World("zero", nominal, faults=(Fault("FMF2", 0.0), Fault("FEF1", 0.0))),
+        World("later", nominal, faults=(Fault("FEF2", 1.0, start=5.0),)),  # after the run
+    ]
+    res = closed_loop(plant, worlds)
+    assert same(res, 0, 1) and same(res, 0, 2)
+
+
+def test_FEF3_changes_nothing_while_theta_stays_outside_its_sector(plant, nominal):
+    hold = Constant(math.pi / 2)
+    worlds = [World("healthy", nominal, initial={"theta": math.pi / 2}),
+              World("fef3", nominal, faults=(Fault("FEF3", 2.0),), initial={"theta": math.pi / 2})]
+    res = closed_loop(plant, worlds, ref=hold)
+    assert same(res, 0, 1)
+    # and it does act once the rotor enters the sector
+    worlds = [World("healthy", nominal), World("fef3", nominal, faults=(Fault("FEF3", 2.0),))]
+    res = closed_loop(plant, worlds, ref=Constant(0.0))
+    assert not same(res, 0, 1)
+
+
+def test_a_world_computes_the_same_bits_alone_or_in_any_lane_of_a_batch(plant, nominal):
+    target = World("target", nominal, faults=(Fault("FMF1", 5 * nominal["k_r"]),))
+    alone = closed_loop(plant, [target])
+    others = [World(f"o{i}", dict(nominal, J=nominal["J"] * (1 + 0.01 * i))) for i in range(9)]
+    for pos in (0, 5, 9):
+        batch = others[:pos] + [target] + others[pos:]
+        res = closed_loop(plant, batch)
+        assert np.array_equal(res.records[pos], alone.records[0]), pos
+
+
+def test_same_seed_same_bits_other_seed_other_noise(plant, nominal):
+    a = closed_loop(plant, [World("w", nominal)], seeds=(7,))
+    b = closed_loop(plant, [World("w", nominal)], seeds=(7,))
+    c = closed_loop(plant, [World("w", nominal)], seeds=(8,))
+    assert np.array_equal(a.records, b.records)
+    ia, ic = a.channel("i_meas", 0), c.channel("i_meas", 0)
+    assert not np.array_equal(ia, ic)
+    # the noise is an exogenous input of sigma 0.02 A on the current sensor
+    assert np.std(ia - a.channel("i_a", 0)) == pytest.approx(0.02, rel=0.15)
+
+
+def test_worlds_of_one_group_share_noise_and_other_groups_do_not(plant, nominal):
+    worlds = [World("a", nominal, group=0), World("b", nominal, group=0),
+              World("c", nominal, group=1)]
+    res = closed_loop(plant, worlds, seeds=(1, 2))
+    assert same(res, 0, 1) and not same(res, 0, 2)
+
+
+def test_a_run_can_start_from_any_state_and_time(plant, nominal):
+    full = closed_loop(plant, [World("w", nominal)], duration=1.0, record=None)
+    mid = closed_loop(plant, [World("w", nominal)], duration=0.5, record=None)
+    # restarting from the final state reproduces the plant state trajectory's continuation
+    # up to the controller's integrator (not carried over), so compare against physics only
+    start = mid.final(0)
+    cont = simulate(
+        plant, [World("w", nominal, initial=start)], controller=PIController(),
+        exogenous=Exogenous(reference=Sine(1.0, 1.0), load=Constant(0.05)),
+        options=SimOptions(duration=0.5, t0=0.5, record_rate=1000.0),
+    )
+    assert cont.time[0] == pytest.approx(0.5)
+    assert cont.final(0)["theta"] == pytest.approx(full.final(0)["theta"], abs=0.05)

@@ -1,0 +1,29 @@
+"""The vectorisable exp/tanh against libm: a few ulp (they replace libm inside the kernel)."""
+
+import math
+
+import numpy as np
+
+from counterfault.sim.mathfn import fexp, ftanh
+
+ULP = np.finfo(float).eps
+
+
+def test_exp_matches_libm_within_two_ulp_over_its_range():
+    xs = np.concatenate([np.linspace(-708, 709, 20001), np.linspace(-1e-3, 1e-3, 201)])
+    worst = max(abs(fexp(x) - math.exp(x)) / math.exp(x) for x in xs)
+    assert worst <= 2 * ULP
+
+
+def test_exp_special_values():
+    assert fexp(0.0) == 1.0
+    assert fexp(-800.0) == 0.0
+    assert math.isinf(fexp(800.0))
+    assert math.isnan(fexp(math.nan))
+
+
+def test_tanh_matches_libm_within_four_ulp_and_saturates_exactly():
+    xs = np.concatenate([np.linspace(-25, 25, 20001), np.linspace(-1e-7, 1e-7, 201)])
+    worst = max(abs(ftanh(x) - math.tanh(x)) / abs(math.tanh(x)) for x in xs if x != 0)
+    assert worst <= 4 * ULP
+    assert ftanh(0.0) == 0.0 and ftanh(30.0) == 1.0 and ftanh(-30.0) == -1.0
