@@ -1,0 +1,35 @@
+# Every target creates the environment it needs (a virtualenv in .venv) on first use.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-$(shell cksum pyproject.toml | cut -d' ' -f1)
+
+.PHONY: demo test test-slow bench lint clean
+
+$(STAMP): pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e ".[dev]"
+	rm -f $(VENV)/.installed-*
+	touch $(STAMP)
+
+## demo: reproduce both experiments of the paper (tables, verdicts, figures in out/reproduce)
+demo: $(STAMP)
+	$(VENV)/bin/counterfault reproduce all --out out/reproduce
+
+## test: the default suite (well under 10 minutes on 2 cores)
+test: $(STAMP)
+	$(PY) -m pytest -m "not slow"
+
+## test-slow: the long numerical checks (dt halving of both experiments, full studies)
+test-slow: $(STAMP)
+	$(PY) -m pytest -m slow
+
+## bench: the engine benchmark (prints figures; see docs/performance.md)
+bench: $(STAMP)
+	$(PY) benchmarks/engine.py
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check src tests benchmarks
+
+clean:
+	rm -rf $(VENV) out .pytest_cache
