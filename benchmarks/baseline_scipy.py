@@ -35,7 +35,6 @@ import math
 import time
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from counterfault.plants import dc_motor
 
@@ -92,6 +91,10 @@ def simulate_baseline(
     duration: float = 10.0, seed: int = 0, rtol: float = 1e-6, atol: float = 1e-9
 ) -> dict[str, float]:
     """Run the closed loop for ``duration`` seconds; timings and a few result figures."""
+    # imported here, not at the top, so that importing this module for its constants (the
+    # memory measurement of benchmarks/engine.py does) does not load SciPy (~35 MB RSS)
+    from scipy.integrate import solve_ivp
+
     params = dc_motor().defaults()
     rhs = motor_rhs(params)
     kff_acc = params["R0"] * params["J"] / params["k"]

@@ -4,7 +4,8 @@ All figures come from one run of this script, through the public engine (``simul
 
 * ``single_ns_per_step``: one closed-loop world (PI controller, default sensors with noise and
   encoder quantisation, sine reference, constant load), 20 s simulated at dt = 1e-4 s
-  (200 000 RK4 steps), nothing stored; wall / steps, best of ``--repeats``.
+  (200 000 RK4 steps), nothing stored; wall / steps, best of ``--repeats``, on all numba
+  threads (the default); ``single_1thread_ns_per_step`` is the same on one numba thread.
 * ``batched_ns_per_world_step``: ``--worlds`` (600) such worlds, the inertia spread by
   +-5 % so no two lanes are identical, 2 s simulated, on all numba threads;
   wall / (steps * worlds), best of ``--repeats``.  This is the whole ``simulate()`` call with
@@ -52,6 +53,17 @@ TARGETS = {
     "speedup_batched_vs_baseline": (">=", 1000.0),
     "peak_rss_mb_1200s": ("<=", 300.0),
 }
+
+
+#: Environment variables that change the figures, reported where set.
+ENV_KEYS = (
+    "NUMBA_NUM_THREADS",
+    "NUMBA_THREADING_LAYER",
+    "OMP_NUM_THREADS",
+    "OMP_WAIT_POLICY",
+    "GOMP_SPINCOUNT",
+    "COUNTERFAULT_CACHE",
+)
 
 
 def _setup():
@@ -102,12 +114,22 @@ def rss_child(seconds: float) -> None:
     plant, params, ctrl, exo = _setup()
     worlds = _worlds(params, 1)
     # same kernel as the long run (recording is runtime data): loads it from the disk cache
-    simulate(plant, worlds, controller=ctrl, exogenous=exo,
-             options=SimOptions(duration=0.01, record_rate=1000.0))
+    simulate(
+        plant,
+        worlds,
+        controller=ctrl,
+        exogenous=exo,
+        options=SimOptions(duration=0.01, record_rate=1000.0),
+    )
     rss_ready = _vm_kb("VmRSS") / 1024.0
     t0 = time.perf_counter()
-    res = simulate(plant, worlds, controller=ctrl, exogenous=exo,
-                   options=SimOptions(duration=seconds, record_rate=1000.0))
+    res = simulate(
+        plant,
+        worlds,
+        controller=ctrl,
+        exogenous=exo,
+        options=SimOptions(duration=seconds, record_rate=1000.0),
+    )
     wall = time.perf_counter() - t0
     assert res.records is not None
     out = {
@@ -167,12 +189,16 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     load_start = os.getloadavg()
     plant, params, ctrl, exo = _setup()
     dt = SimOptions(duration=1.0).dt
-    numba.set_num_threads(numba.get_num_threads())  # all of them (the default), stated
-    threads = numba.get_num_threads()
+    threads = numba.get_num_threads()  # all of them (numba's default), reported
 
     def sim(worlds, duration, **opts):
-        return simulate(plant, worlds, controller=ctrl, exogenous=exo,
-                        options=SimOptions(duration=duration, record_rate=None, **opts))
+        return simulate(
+            plant,
+            worlds,
+            controller=ctrl,
+            exogenous=exo,
+            options=SimOptions(duration=duration, record_rate=None, **opts),
+        )
 
     one = _worlds(params, 1)
     many = _worlds(params, args.worlds)
@@ -181,11 +207,22 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     t0 = time.perf_counter()
     sim(one, 0.01)
     sim(many[:8], 0.01)
-    simulate(plant, one, controller=ctrl, exogenous=exo,
-             options=SimOptions(duration=0.01, record_rate=1000.0))
+    simulate(
+        plant,
+        one,
+        controller=ctrl,
+        exogenous=exo,
+        options=SimOptions(duration=0.01, record_rate=1000.0),
+    )
     err2 = Reduction("sq_err", "sum", "err ** 2", "control")
-    simulate(plant, one, controller=ctrl, exogenous=exo, reductions=[err2],
-             options=SimOptions(duration=0.01, record_rate=None))
+    simulate(
+        plant,
+        one,
+        controller=ctrl,
+        exogenous=exo,
+        reductions=[err2],
+        options=SimOptions(duration=0.01, record_rate=None),
+    )
     warmup_s = time.perf_counter() - t0
 
     # ---- one world --------------------------------------------------------------------------
@@ -196,6 +233,17 @@ def run(args: argparse.Namespace) -> dict[str, object]:
         sim(one, args.single_seconds)
         walls.append(time.perf_counter() - t0)
     single_best, single_med = _best_and_median(walls)
+    # the same on one numba thread (a single world is a single chunk of work anyway)
+    numba.set_num_threads(1)
+    walls = []
+    try:
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            sim(one, args.single_seconds)
+            walls.append(time.perf_counter() - t0)
+    finally:
+        numba.set_num_threads(threads)
+    single1_best, single1_med = _best_and_median(walls)
 
     # ---- many worlds --------------------------------------------------------------------------
     n_batch = int(round(args.batched_seconds / dt))
@@ -219,22 +267,36 @@ def run(args: argparse.Namespace) -> dict[str, object]:
 
     base = simulate_baseline(args.baseline_seconds)
     base_ns = base["wall_s"] / base["n_equivalent_steps"] * 1e9
-    chk = simulate(plant, one, controller=ctrl, exogenous=exo, reductions=[err2],
-                   options=SimOptions(duration=base["simulated_s"], record_rate=None))
+    chk = simulate(
+        plant,
+        one,
+        controller=ctrl,
+        exogenous=exo,
+        reductions=[err2],
+        options=SimOptions(duration=base["simulated_s"], record_rate=None),
+    )
     engine_rms = math.sqrt(chk.reductions["sq_err"][0] / chk.sample_counts["control"])
 
     # ---- peak memory of a long stored run, in a fresh process ---------------------------------
     if args.rss_seconds > 0:
         proc = subprocess.run(
-            [sys.executable, str(Path(__file__).resolve()), "--rss-child",
-             "--rss-seconds", repr(args.rss_seconds)],
-            capture_output=True, text=True, check=False, timeout=600,
+            [
+                sys.executable,
+                str(Path(__file__).resolve()),
+                "--rss-child",
+                "--rss-seconds",
+                repr(args.rss_seconds),
+            ],
+            capture_output=True,
+            text=True,
+            check=False,
+            timeout=600,
         )
         if proc.returncode != 0:
             raise RuntimeError(f"memory subprocess failed:\n{proc.stderr}")
         rss = json.loads(proc.stdout.strip().splitlines()[-1])
     else:
-        rss = {"peak_rss_mb": math.nan}
+        rss = {"peak_rss_mb": None}  # skipped
 
     single_ns = single_best / n_single * 1e9
     batched_ns = batch_best / ws * 1e9
@@ -248,6 +310,8 @@ def run(args: argparse.Namespace) -> dict[str, object]:
         # details
         "statistic": f"best of {args.repeats} repeats (medians alongside)",
         "single_ns_per_step_median": single_med / n_single * 1e9,
+        "single_1thread_ns_per_step": single1_best / n_single * 1e9,
+        "single_1thread_ns_per_step_median": single1_med / n_single * 1e9,
         "single_simulated_s": args.single_seconds,
         "single_steps": n_single,
         "batched_ns_per_world_step_median": batch_med / ws * 1e9,
@@ -279,12 +343,14 @@ def run(args: argparse.Namespace) -> dict[str, object]:
         "threads": threads,
         "threading_layer": threading_layer,
         **_machine(),
+        "environment": {k: os.environ[k] for k in ENV_KEYS if k in os.environ},
         "load_average_start": list(load_start),
         "load_average_end": list(os.getloadavg()),
         "benchmark_wall_s": time.perf_counter() - started,
     }
     out["meets_targets"] = {
-        k: (out[k] <= v if op == "<=" else out[k] >= v) for k, (op, v) in TARGETS.items()
+        k: None if out[k] is None else (out[k] <= v if op == "<=" else out[k] >= v)
+        for k, (op, v) in TARGETS.items()
     }
     return out
 
@@ -298,8 +364,12 @@ def _table(r: dict[str, object]) -> str:
     met = r["meets_targets"]
     rows = [
         ("one world, closed loop", "single_ns_per_step", " ns/step"),
-        (f"{r['batched_worlds']} worlds, {r['threads']} threads", "batched_ns_per_world_step",
-         " ns/world-step"),
+        ("  same, 1 numba thread", "single_1thread_ns_per_step", " ns/step"),
+        (
+            f"{r['batched_worlds']} worlds, {r['threads']} threads",
+            "batched_ns_per_world_step",
+            " ns/world-step",
+        ),
         ("  same, check_stability=False", "batched_nocheck_ns_per_world_step", " ns/world-step"),
         ("SciPy solve_ivp baseline", "baseline_ns_per_step", " ns/step"),
         ("speed-up batched vs baseline", "speedup_batched_vs_baseline", "x"),
@@ -311,7 +381,8 @@ def _table(r: dict[str, object]) -> str:
         tgt = ""
         if key in TARGETS:
             op, v = TARGETS[key]
-            tgt = f"{op} {v:g}" + (" " + ("ok" if met[key] else "MISSED"))
+            verdict = {True: "ok", False: "MISSED", None: "-"}[met[key]]
+            tgt = f"{op} {v:g} {verdict}"
         lines.append(f"{label:32} {f(r[key], unit):>22}  {tgt:>12}")
     lines += [
         "",
@@ -340,10 +411,18 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--single-seconds", type=float, default=20.0)
     ap.add_argument("--worlds", type=int, default=600)
     ap.add_argument("--batched-seconds", type=float, default=2.0)
-    ap.add_argument("--baseline-seconds", type=float, default=10.0,
-                    help="simulated seconds of the SciPy baseline (10; less is scaled per step)")
-    ap.add_argument("--rss-seconds", type=float, default=1200.0,
-                    help="simulated seconds of the memory run (1200; 0 skips it)")
+    ap.add_argument(
+        "--baseline-seconds",
+        type=float,
+        default=10.0,
+        help="simulated seconds of the SciPy baseline (10; less is scaled per step)",
+    )
+    ap.add_argument(
+        "--rss-seconds",
+        type=float,
+        default=1200.0,
+        help="simulated seconds of the memory run (1200; 0 skips it)",
+    )
     ap.add_argument("--rss-child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.rss_child:

@@ -1,0 +1,1078 @@
+"""Robustness studies: does a counterfactual verdict survive uncertain motor parameters?
+
+A study repeats a scenario's counterfactual comparison ``runs`` times with randomly drawn
+motor parameters and counts how often the scenario's *success criteria* hold (for example
+"FMF1 is necessary for winding overheating").  Two modes:
+
+* ``perturbed``: every world of a run, factual and counterfactual, uses the same drawn
+  parameters (is the verdict robust to which motor it is?);
+* ``mismatch``: the factual world is a drawn "real" motor, while the counterfactual worlds are
+  simulated with the analyst's nominal model from the same true initial state, inputs, noise
+  and controller (is the verdict robust to a wrong model?).  The model's own factual world is
+  reported beside the real one (columns ``...[model]``).
+
+Each drawn parameter is uniform in ``[nominal (1 - spread), nominal (1 + spread)]``
+(:data:`DRAWN` lists the default ones: the physical motor parameters, not ``eps``, ``T_ref``
+or fault shapes).  Everything random about run ``i`` comes from
+``SeedSequence(root, spawn_key=(i,))`` (its first child draws the parameters, its second
+seeds the measurement noise), so a run's result depends only on the root seed and ``i``:
+not on the number of workers, the backend, the batching or the order of completion.
+
+Work is cut into *batches of runs*; a batch is one :func:`~counterfault.sim.engine.simulate`
+call stepping the worlds of all its runs together (run ``r`` of the batch is noise group
+``r``), then sliced per run and compared with :func:`~counterfault.responsibility.analysis.
+compare`.  The kernel is lane independent (no fastmath), so a run computes bit for bit the
+same in any batch.
+
+Files (``out``): ``study.json`` (what the study is: format, scenario hash, mode, spread, root
+seed, runs, drawn parameters, criteria, columns) is written first; ``runs.csv`` gets one row
+per run, appended and fsync'ed by the driver as batches finish (workers never write), each row
+with a CRC of its fields.  ``resume`` re-reads both, refuses a foreign or damaged file, drops
+only an incomplete last line (a write cut by the interruption) and computes the missing runs.
+``summary.json`` (and ``runs.parquet`` if asked) are written at the end.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import operator
+import os
+import threading
+import time
+import zlib
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from counterfault.io.scenario import Scenario
+from counterfault.responsibility.analysis import EVENT_WORDS, Branch, compare, settings_from
+from counterfault.responsibility.worlds import counterfactual_worlds, removal_sets
+from counterfault.scm.interventions import World
+from counterfault.symptoms.scores import REDUCTIONS, ScoreSettings
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas as pd
+
+    from counterfault.scm.model import Plant
+
+FORMAT = "counterfault-robustness/1"
+ZERO_C = 273.15
+
+#: The parameters drawn by default: the physical motor parameters (not ``eps``, the tanh width
+#: of the friction model, not ``T_ref``, the reference temperature of ``R0``, and not the fault
+#: shapes ``fef3_*`` / ``fmf4_*``).
+DRAWN: tuple[str, ...] = (
+    "R0", "L", "k", "J", "alpha_cu", "tau_C", "k_r", "tau_S", "omega_C",
+    "R_wh", "R_ha", "C_w", "C_h", "eta_h",
+)  # fmt: skip
+
+MODES = ("perturbed", "mismatch")
+BACKENDS = ("processes", "dask")
+
+#: Success criteria of the built-in scenarios, in the generic form ``{fault set: event}``
+#: (a fault set is one fault id or several joined by ``+``; events: ``winding_overheat``,
+#: ``housing_overheat``, ``angle_ripple``).  A criterion holds in a run when the fault set is
+#: necessary for the event: the event happens in the factual world and not in the world
+#: without those faults.
+DEFAULT_CRITERIA: dict[str, dict[str, str]] = {
+    "angle-ripple": {"FEF3": "angle_ripple", "FMF2": "winding_overheat"},
+    "overheating": {"FMF1": "winding_overheat"},
+}
+
+#: The largest batch the automatic batching forms (runs per simulate() call).
+MAX_BATCH = 25
+#: The two-sided 95 % standard normal quantile.
+Z95 = 1.959963984540054
+
+
+# -- criteria, seeds, draws ---------------------------------------------------------------------
+@dataclass(frozen=True)
+class Criterion:
+    """``faults`` (removed together) is necessary for ``event`` in the factual world."""
+
+    faults: tuple[str, ...]
+    event: str
+
+    @property
+    def label(self) -> str:
+        return "+".join(self.faults)
+
+    @property
+    def key(self) -> str:
+        return f"{self.label}:{self.event}"
+
+    @property
+    def text(self) -> str:
+        return f"{self.label} necessary for {EVENT_WORDS[self.event]}"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"faults": list(self.faults), "event": self.event, "text": self.text}
+
+
+CriteriaSpec = (
+    Mapping[str, str] | Mapping[tuple[str, ...], str] | Iterable[Criterion | tuple[Any, str]]
+)
+
+
+def _fault_set(key: str | Sequence[str]) -> tuple[str, ...]:
+    if isinstance(key, str):
+        parts = tuple(p.strip() for p in key.split("+"))
+    else:
+        parts = tuple(str(p).strip() for p in key)
+    if not parts or any(not p for p in parts):
+        raise ValueError(f"criteria: {key!r} is not a fault set (fault ids joined by '+')")
+    return parts
+
+
+def resolve_criteria(
+    scenario: Scenario, criteria: CriteriaSpec | None = None
+) -> tuple[Criterion, ...]:
+    """The success criteria of a study, validated against the scenario's worlds.
+
+    ``criteria`` (generic form ``{fault set: event}``, or ``Criterion`` objects or
+    ``(fault set, event)`` pairs) wins; then a ``robustness.criteria`` table of the scenario
+    if it has one; then :data:`DEFAULT_CRITERIA` for the scenario's name.
+    """
+    if scenario.analysis is None:
+        raise ValueError(f"scenario {scenario.name!r} has no [analysis] section to compare")
+    if criteria is None:
+        rob = getattr(scenario, "robustness", None)
+        criteria = getattr(rob, "criteria", None) if rob is not None else None
+    if criteria is None:
+        criteria = DEFAULT_CRITERIA.get(scenario.name)
+    if criteria is None:
+        raise ValueError(
+            f"scenario {scenario.name!r} has no success criteria: give them as"
+            " {fault set: event}, e.g. {'FMF1': 'winding_overheat'}; built-in criteria exist"
+            f" for {sorted(DEFAULT_CRITERIA)}"
+        )
+    pairs: list[tuple[Any, Any]] = []
+    if isinstance(criteria, Mapping):
+        pairs = list(criteria.items())
+    else:
+        for c in criteria:
+            if isinstance(c, Criterion):
+                pairs.append((c.faults, c.event))
+            else:
+                try:
+                    fs, ev = c
+                except (TypeError, ValueError):
+                    raise ValueError(
+                        f"criteria: {c!r} is neither a Criterion nor a (fault set, event) pair"
+                    ) from None
+                pairs.append((fs, ev))
+    if not pairs:
+        raise ValueError("criteria: no success criterion given")
+    plant = scenario.build_plant()
+    sets = removal_sets(scenario, plant)
+    by_set = {frozenset(s): s for s in sets}
+    symptoms = scenario.analysis.symptoms
+    usable = ["winding_overheat"]
+    if "housing" in symptoms:
+        usable.append("housing_overheat")
+    if "angle" in symptoms:
+        usable.append("angle_ripple")
+    out: list[Criterion] = []
+    for fs, ev in pairs:
+        faults = _fault_set(fs)
+        if not isinstance(ev, str) or ev not in EVENT_WORDS:
+            raise ValueError(
+                f"criteria[{'+'.join(faults)}]: unknown event {ev!r}; known: {list(EVENT_WORDS)}"
+            )
+        if ev not in usable:
+            raise ValueError(
+                f"criteria[{'+'.join(faults)}]: event {ev!r} is not scored by scenario"
+                f" {scenario.name!r} (analysis.symptoms = {list(symptoms)}); usable: {usable}"
+            )
+        s = by_set.get(frozenset(faults))
+        if s is None:
+            raise ValueError(
+                f"criteria[{'+'.join(faults)}]: scenario {scenario.name!r} has no world without"
+                f" exactly {'+'.join(faults)}; its removal sets: {['+'.join(x) for x in sets]}"
+            )
+        c = Criterion(tuple(s), ev)
+        if c in out:
+            raise ValueError(f"criteria: {c.key} is given twice")
+        out.append(c)
+    return tuple(out)
+
+
+def resolve_parameters(
+    scenario: Scenario, parameters: Iterable[str] | None = None
+) -> tuple[str, ...]:
+    """The drawn parameters in the plant's order (``parameters``, the scenario's
+    ``robustness.parameters`` if any, else :data:`DRAWN`); unknown names are refused."""
+    if parameters is None:
+        rob = getattr(scenario, "robustness", None)
+        parameters = getattr(rob, "parameters", None) if rob is not None else None
+    if parameters is None:
+        parameters = DRAWN
+    if isinstance(parameters, str):
+        parameters = [parameters]
+    names = [str(p) for p in parameters]
+    plant = scenario.build_plant()
+    known = list(plant.parameter_names)
+    unknown = [p for p in names if p not in known]
+    if unknown:
+        raise ValueError(
+            f"parameters: unknown parameter(s) {unknown} of {plant.name}; known: {known}"
+        )
+    if len(set(names)) != len(names):
+        raise ValueError(f"parameters: a parameter is named twice: {names}")
+    if not names:
+        raise ValueError("parameters: no parameter to draw")
+    return tuple(p for p in known if p in names)
+
+
+def run_seed_sequence(root: int, run: int) -> np.random.SeedSequence:
+    """Everything random about run ``run`` comes from this (root seed, run index) only."""
+    return np.random.SeedSequence(int(root), spawn_key=(int(run),))
+
+
+def run_seeds(root: int, run: int) -> tuple[np.random.Generator, int]:
+    """(generator of the parameter draw, noise seed) of run ``run``."""
+    draw_ss, noise_ss = run_seed_sequence(root, run).spawn(2)
+    lo, hi = (int(v) for v in noise_ss.generate_state(2, np.uint32))
+    noise_seed = ((hi & 0x7FFF_FFFF) << 32) | lo  # < 2**63: an int64 column in any table
+    return np.random.Generator(np.random.PCG64(draw_ss)), noise_seed
+
+
+def draw_parameters(
+    nominal: Mapping[str, float], names: Sequence[str], spread: float, gen: np.random.Generator
+) -> dict[str, float]:
+    """Uniform in [nominal (1 - spread), nominal (1 + spread)], one draw per name in order."""
+    u = gen.random(len(names))
+    return {n: float(nominal[n] * (1.0 + spread * (2.0 * u[j] - 1.0))) for j, n in enumerate(names)}
+
+
+def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion k/n (95 % by default)."""
+    if n <= 0:
+        return (math.nan, math.nan)
+    if not 0 <= k <= n:
+        raise ValueError(f"need 0 <= k <= n, got k={k}, n={n}")
+    p = k / n
+    z2 = z * z
+    den = 1.0 + z2 / n
+    centre = (p + z2 / (2 * n)) / den
+    half = z * math.sqrt(p * (1.0 - p) / n + z2 / (4.0 * n * n)) / den
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+# -- the study (everything a worker needs, picklable and pure) ---------------------------------
+@dataclass(frozen=True)
+class _Study:
+    scenario: Scenario
+    mode: str
+    spread: float
+    seed: int
+    parameters: tuple[str, ...]
+    criteria: tuple[Criterion, ...]
+    runs: int
+
+    # structure of the comparison (branch labels), from the scenario alone
+    def layout(self) -> tuple[list[str], list[str], list[str], list[str]]:
+        """(branch labels, removal labels, negative-control labels, scored events)."""
+        sc = self.scenario
+        assert sc.analysis is not None
+        plant = sc.build_plant()
+        sets = removal_sets(sc, plant)
+        active = {f.id for f in sc.factual_world(plant).faults if f.magnitude != 0.0}
+        removals = ["+".join(s) for s in sets]
+        branches = ["factual"] + (["model"] if self.mode == "mismatch" else []) + removals
+        negative = ["+".join(s) for s in sets if not set(s) & active]
+        evs = ["winding_overheat"]
+        if "housing" in sc.analysis.symptoms:
+            evs.append("housing_overheat")
+        if "angle" in sc.analysis.symptoms:
+            evs.append("angle_ripple")
+        return branches, removals, negative, evs
+
+    def columns(self) -> list[tuple[str, str]]:
+        branches, removals, negative, evs = self.layout()
+        cols = [("run", "int"), ("seed", "int"), ("status", "str"), ("success", "bool")]
+        cols += [(f"success[{c.key}]", "bool") for c in self.criteria]
+        cols.append(("reason", "str"))
+        angle = "angle_ripple" in evs
+        for b in branches:
+            cols += [(f"max_Tw_C[{b}]", "float"), (f"max_Th_C[{b}]", "float")]
+            if angle:
+                cols.append((f"J_angle[{b}]", "float"))
+            cols += [(f"{e}[{b}]", "bool") for e in evs]
+        cols += [(f"dTw_C[{r}]", "float") for r in removals]
+        cols += [(f"identical[{n}]", "bool") for n in negative]
+        cols += [(f"param[{p}]", "float") for p in self.parameters]
+        cols.append(("crc", "str"))
+        return cols
+
+    def scenario_hash(self) -> str:
+        return hashlib.sha256(self.scenario.model_dump_json().encode()).hexdigest()
+
+    def meta(self) -> dict[str, Any]:
+        return {
+            "format": FORMAT,
+            "scenario": self.scenario.name,
+            "scenario_hash": self.scenario_hash(),
+            "mode": self.mode,
+            "spread": self.spread,
+            "seed": self.seed,
+            "runs": self.runs,
+            "parameters": list(self.parameters),
+            "criteria": [c.key for c in self.criteria],
+            "columns": [list(c) for c in self.columns()],
+        }
+
+    def digest(self) -> str:
+        return hashlib.sha256(json.dumps(self.meta(), sort_keys=True).encode()).hexdigest()
+
+
+# -- one batch of runs (runs in a worker) ------------------------------------------------------
+_SIM_LOCK = threading.Lock()  # one kernel call at a time per process (threaded dask workers)
+
+
+def _single_thread() -> None:
+    """Worker processes step their batch on one thread: parallelism comes from processes."""
+    import numba
+
+    numba.set_num_threads(1)
+
+
+def _initial_state(plant: Plant, sc: Scenario, params: Mapping[str, float]) -> dict[str, float]:
+    """The true initial state of the factual world (as the engine would derive it)."""
+    exo = sc.exogenous()
+    u0 = {"T_a": float(exo.ambient(0.0)), "M_L": float(exo.load(0.0)), plant.actuator: 0.0}
+    init = {s: float(plant.initial[s](params, u0)) for s in plant.state_names}
+    init.update({k: float(v) for k, v in sc.initial.items()})
+    return init
+
+
+class _Runner:
+    """Builds, simulates and scores the runs of one study (cached per worker process)."""
+
+    def __init__(self, study: _Study) -> None:
+        sc = study.scenario
+        assert sc.analysis is not None
+        self.study = study
+        self.sc = sc
+        self.plant = sc.build_plant()
+        self.sets = removal_sets(sc, self.plant)
+        self.nominal = sc.nominal_parameters(self.plant)
+        self.model = sc.factual_world(self.plant)  # nominal parameters, resolved fault shapes
+        self.st: ScoreSettings = settings_from(sc)
+        self.symptoms = tuple(sc.analysis.symptoms)
+        self.columns = study.columns()
+        self.branch_labels, self.removals, self.negative, self.events = study.layout()
+
+    # worlds of one run, with their plain names
+    def worlds(self, drawn: Mapping[str, float]) -> list[World]:
+        real = self.sc.factual_world(self.plant, {**self.nominal, **drawn})
+        if self.study.mode == "perturbed":
+            return counterfactual_worlds(real, self.sets)
+        init = _initial_state(self.plant, self.sc, real.parameters)
+        real = replace(real, initial=init)
+        model = World("model:factual", self.model.parameters, real.faults, real.interventions,
+                      initial=init)
+        return [real, model] + [model.without(s) for s in self.sets]
+
+    def batch(self, indices: Sequence[int]) -> list[dict[str, Any]]:
+        rows: dict[int, dict[str, Any]] = {}
+        ready: list[tuple[int, int, dict[str, float], list[World]]] = []
+        for i in indices:
+            gen, seed = run_seeds(self.study.seed, i)
+            drawn = draw_parameters(self.nominal, self.study.parameters, self.study.spread, gen)
+            try:
+                ready.append((i, seed, drawn, self.worlds(drawn)))
+            except ValueError as exc:
+                rows[i] = self.error_row(i, seed, drawn, f"drawn parameters refused: {exc}")
+        rows.update(self.simulate(ready))
+        return [rows[i] for i in indices]
+
+    def simulate(self, ready: list[tuple[int, int, dict[str, float], list[World]]]
+                 ) -> dict[int, dict[str, Any]]:
+        from counterfault.sim.engine import simulate
+
+        if not ready:
+            return {}
+        worlds: list[World] = []
+        spans = []
+        for g, (i, _, _, ws) in enumerate(ready):
+            spans.append((len(worlds), len(worlds) + len(ws)))
+            worlds += [replace(w, name=f"run{i}/{w.name}", group=g) for w in ws]
+        try:
+            with _SIM_LOCK:
+                res = simulate(
+                    self.plant,
+                    worlds,
+                    controller=self.sc.controller.build(),
+                    exogenous=self.sc.exogenous(),
+                    options=self.sc.options(None),
+                    sensors=self.sc.sensors.build(),
+                    seeds=[seed for _, seed, _, _ in ready],
+                    reductions=REDUCTIONS,
+                    symptom_params=self.st.symptom_params(),
+                    nominal=self.nominal,
+                )
+        except (ValueError, ArithmeticError) as exc:
+            if len(ready) > 1:  # find the run(s) at fault; the others still count
+                out: dict[int, dict[str, Any]] = {}
+                for r in ready:
+                    out.update(self.simulate([r]))
+                return out
+            i, seed, drawn, _ = ready[0]
+            return {i: self.error_row(i, seed, drawn, f"simulation refused: {exc}")}
+        out = {}
+        for (i, seed, drawn, ws), (a, b) in zip(ready, spans, strict=True):
+            sub = replace(
+                res,
+                worlds=tuple(ws),
+                records=None if res.records is None else res.records[a:b],
+                reductions={k: v[a:b] for k, v in res.reductions.items()},
+                final_state={k: v[a:b] for k, v in res.final_state.items()},
+                controller_state={k: v[a:b] for k, v in res.controller_state.items()},
+            )
+            exp = compare(self.sc.name, sub, self.st, self.symptoms)
+            out[i] = self.row(i, seed, drawn, exp.branches)
+        return out
+
+    # rows
+    def _label(self, b: Branch) -> str:
+        if b.removed:
+            return "+".join(b.removed)
+        return "model" if b.name == "model:factual" else "factual"
+
+    def row(self, i: int, seed: int, drawn: Mapping[str, float],
+            branches: Sequence[Branch]) -> dict[str, Any]:
+        by = {self._label(b): b for b in branches}
+        fact = branches[0]
+        ok: dict[str, bool] = {}
+        why: list[str] = []
+        for c in self.study.criteria:
+            b = by[c.label]
+            good = bool(fact.events[c.event] and not b.events[c.event])
+            ok[c.key] = good
+            if not good:
+                why.append(f"{c.key}: {self.reason(c, fact, b)}")
+        row: dict[str, Any] = {
+            "run": int(i),
+            "seed": int(seed),
+            "status": "ok",
+            "success": all(ok.values()),
+        }
+        row.update({f"success[{k}]": v for k, v in ok.items()})
+        row["reason"] = "; ".join(why)
+        for lab in self.branch_labels:
+            b = by[lab]
+            row[f"max_Tw_C[{lab}]"] = float(b.scores["max_Tw_C"])
+            row[f"max_Th_C[{lab}]"] = float(b.scores["max_Th_C"])
+            if "angle_ripple" in self.events:
+                row[f"J_angle[{lab}]"] = float(b.scores["J_angle"])
+            for e in self.events:
+                row[f"{e}[{lab}]"] = bool(b.events[e])
+        for r in self.removals:
+            row[f"dTw_C[{r}]"] = float(fact.scores["max_Tw_C"] - by[r].scores["max_Tw_C"])
+        for n in self.negative:
+            row[f"identical[{n}]"] = bool(by[n].identical_to_factual)
+        row.update({f"param[{p}]": float(drawn[p]) for p in self.study.parameters})
+        return row
+
+    def error_row(self, i: int, seed: int, drawn: Mapping[str, float], msg: str) -> dict[str, Any]:
+        msg = " ".join(str(msg).split())
+        row: dict[str, Any] = {}
+        for name, kind in self.columns[:-1]:
+            row[name] = {"float": math.nan, "bool": False, "str": "", "int": 0}[kind]
+        row.update(run=int(i), seed=int(seed), status="error", reason=msg)
+        row.update({f"param[{p}]": float(drawn[p]) for p in self.study.parameters})
+        return row
+
+    def reason(self, c: Criterion, fact: Branch, b: Branch) -> str:
+        st = self.st
+        where = "the real motor (factual world)" if self.study.mode == "mismatch" else (
+            "the factual world")
+        model = " (analyst's model)" if self.study.mode == "mismatch" else ""
+        if c.event in ("winding_overheat", "housing_overheat"):
+            wind = c.event == "winding_overheat"
+            key, sym = ("max_Tw_C", "T_w") if wind else ("max_Th_C", "T_h")
+            lim = st.Tw_lim_C if wind else st.Th_lim_C
+            if not fact.events[c.event]:
+                part = "" if wind else "'s housing"
+                return (f"{where}{part} did not overheat (peak {sym} {fact.scores[key]:.1f} degC"
+                        f" < {lim:g} degC)")
+            return (f"removing {c.label}{model} did not prevent {EVENT_WORDS[c.event]} (peak"
+                    f" {sym} {fact.scores[key]:.1f} -> {b.scores[key]:.1f} degC, limit {lim:g}"
+                    " degC)")
+        fs, bs = fact.scores, b.scores
+        if not fact.events[c.event]:
+            return (f"{where} shows no angle-synchronous ripple (R_theta {fs['R_theta']:.3g} rad"
+                    f" <= {st.R_theta_lim:g}, R_I {fs['R_I']:.3g} A <= {st.R_I_lim:g})")
+        return (f"removing {c.label}{model} did not prevent the angle-synchronous ripple (R_theta"
+                f" {fs['R_theta']:.3g} -> {bs['R_theta']:.3g} rad, limit {st.R_theta_lim:g};"
+                f" R_I {fs['R_I']:.3g} -> {bs['R_I']:.3g} A, limit {st.R_I_lim:g})")
+
+
+_RUNNERS: dict[str, _Runner] = {}
+
+
+def _run_batch(study: _Study, indices: tuple[int, ...]) -> list[dict[str, Any]]:
+    """The rows of runs ``indices``: a pure function of its arguments (safe to retry)."""
+    _single_thread()
+    key = study.digest()
+    runner = _RUNNERS.get(key)
+    if runner is None:
+        _RUNNERS.clear()
+        runner = _RUNNERS[key] = _Runner(study)
+    return runner.batch(indices)
+
+
+# -- the results files -----------------------------------------------------------------------
+def _fmt(value: Any, kind: str) -> str:
+    if kind == "float":
+        return repr(float(value))
+    if kind == "bool":
+        return "True" if value else "False"
+    if kind == "int":
+        return str(int(value))
+    return str(value)
+
+
+def _parse(text: str, kind: str) -> Any:
+    if kind == "float":
+        return float(text)
+    if kind == "bool":
+        if text not in ("True", "False"):
+            raise ValueError(f"not a boolean: {text!r}")
+        return text == "True"
+    if kind == "int":
+        return int(text)
+    return text
+
+
+def _crc(fields: Sequence[str]) -> str:
+    return f"{zlib.crc32(chr(31).join(fields).encode()):08x}"
+
+
+def _read_csv(
+    path: Path, columns: Sequence[tuple[str, str]], runs: int, seed: int
+) -> tuple[dict[int, dict[str, Any]], int]:
+    """Rows of a results file, checked; and the length to cut it to if its last line is
+    incomplete (0 if it is not).  A damaged or foreign file raises ``ValueError``."""
+    raw = path.read_bytes()
+    damaged = f"out: {path} is damaged"
+    cut = 0
+    if raw and not raw.endswith(b"\n"):
+        cut = raw.rfind(b"\n") + 1
+        raw = raw[:cut]
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ValueError(f"{damaged} (not UTF-8 text)") from None
+    if not text:
+        return {}, cut
+    try:
+        lines = list(csv.reader(io.StringIO(text, newline="")))
+    except csv.Error as exc:
+        raise ValueError(f"{damaged} ({exc})") from None
+    names = [c for c, _ in columns]
+    if lines[0] != names:
+        raise ValueError(
+            f"out: {path} is not the results file of this study (its columns differ from"
+            " study.json); refusing to overwrite it"
+        )
+    rows: dict[int, dict[str, Any]] = {}
+    for n, fields in enumerate(lines[1:], start=2):
+        where = f"{damaged} (line {n}"
+        if len(fields) != len(names):
+            raise ValueError(f"{where}: {len(fields)} fields, expected {len(names)})")
+        if _crc(fields[:-1]) != fields[-1]:
+            raise ValueError(f"{where}: checksum mismatch, the row was altered)")
+        try:
+            row = {c: _parse(v, k) for (c, k), v in zip(columns[:-1], fields, strict=False)}
+        except ValueError as exc:
+            raise ValueError(f"{where}: {exc})") from None
+        i = row["run"]
+        if not 0 <= i < runs:
+            raise ValueError(f"{where}: run {i} outside 0..{runs - 1})")
+        if i in rows:
+            raise ValueError(f"{where}: run {i} is listed twice)")
+        if row["seed"] != run_seeds(seed, i)[1]:
+            raise ValueError(f"{where}: run {i} has a foreign seed)")
+        rows[i] = row
+    return rows, cut
+
+
+class _Store:
+    """``study.json`` + ``runs.csv`` in one folder; the driver is the only writer."""
+
+    META = "study.json"
+    RUNS = "runs.csv"
+    SUMMARY = "summary.json"
+
+    def __init__(self, out: Path, study: _Study) -> None:
+        self.dir = out
+        self.study = study
+        self.columns = study.columns()
+        self.names = [c for c, _ in self.columns]
+        self.meta_path = out / self.META
+        self.csv_path = out / self.RUNS
+        self.fh: io.TextIOWrapper | None = None
+        self.dropped_partial = False
+
+    # opening (and checking what is there)
+    def open(self, resume: bool) -> dict[int, dict[str, Any]]:
+        if self.dir.exists() and not self.dir.is_dir():
+            raise ValueError(f"out: {self.dir} exists and is not a folder")
+        self.dir.mkdir(parents=True, exist_ok=True)
+        want = self.study.meta()
+        if self.meta_path.exists():
+            have = self._read_meta()
+            if not resume:
+                raise ValueError(
+                    f"out: {self.dir} already holds a study ({have.get('scenario')!r},"
+                    f" {have.get('mode')}, {have.get('runs')} runs); pass resume=True (--resume)"
+                    " to complete it, or choose another folder"
+                )
+            diffs = [
+                f"{k}: file has {have.get(k)!r}, this study {v!r}"
+                for k, v in want.items()
+                if have.get(k) != v and k != "columns"
+            ]
+            if not diffs and have.get("columns") != want["columns"]:
+                diffs.append("columns differ")
+            if diffs:
+                raise ValueError(
+                    f"out: {self.meta_path} belongs to a different study; refusing to mix"
+                    " results (" + "; ".join(diffs) + ")"
+                )
+            done = self._read_rows() if self.csv_path.exists() else None
+        else:
+            if self.csv_path.exists():
+                raise ValueError(
+                    f"out: {self.csv_path} exists without {self.META}: a foreign or damaged"
+                    " results file; refusing to overwrite it"
+                )
+            tmp = self.meta_path.with_suffix(f".tmp{os.getpid()}")
+            tmp.write_text(json.dumps(want, indent=2) + "\n")
+            os.replace(tmp, self.meta_path)
+            done = None
+        self.fh = open(self.csv_path, "a", newline="", encoding="utf-8")  # noqa: SIM115
+        self._lock()
+        if done is None:
+            if self.csv_path.stat().st_size == 0:
+                self._write_lines([self.names])
+            done = {}
+        return done
+
+    def _lock(self) -> None:
+        assert self.fh is not None
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not on POSIX
+            return
+        try:
+            fcntl.flock(self.fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self.fh.close()
+            self.fh = None
+            raise ValueError(
+                f"out: another study is writing to {self.csv_path} right now"
+            ) from None
+
+    def _read_meta(self) -> dict[str, Any]:
+        try:
+            have = json.loads(self.meta_path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ValueError(f"out: {self.meta_path} is damaged (not JSON: {exc})") from None
+        if not isinstance(have, dict) or have.get("format") != FORMAT:
+            raise ValueError(
+                f"out: {self.meta_path} is not a counterfault robustness study (format"
+                f" {have.get('format') if isinstance(have, dict) else None!r}, expected"
+                f" {FORMAT!r}); refusing to overwrite it"
+            )
+        return have
+
+    def _read_rows(self) -> dict[int, dict[str, Any]]:
+        rows, partial = _read_csv(self.csv_path, self.columns, self.study.runs, self.study.seed)
+        if partial:
+            # the last write was cut (the study was interrupted): that run is computed again
+            with open(self.csv_path, "r+b") as fh:
+                fh.truncate(partial)
+            self.dropped_partial = True
+        return rows
+
+    # appending
+    def _write_lines(self, lines: list[list[str]]) -> None:
+        assert self.fh is not None
+        buf = io.StringIO(newline="")
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerows(lines)
+        self.fh.write(buf.getvalue())
+        self.fh.flush()
+        os.fsync(self.fh.fileno())
+
+    def append(self, rows: Sequence[Mapping[str, Any]]) -> None:
+        lines = []
+        for r in rows:
+            fields = [_fmt(r[c], k) for c, k in self.columns[:-1]]
+            lines.append(fields + [_crc(fields)])
+        if lines:
+            self._write_lines(lines)
+
+    def close(self) -> None:
+        if self.fh is not None:
+            self.fh.close()
+            self.fh = None
+
+    def write_json(self, name: str, data: Mapping[str, Any]) -> None:
+        path = self.dir / name
+        tmp = path.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_text(json.dumps(data, indent=2) + "\n")
+        os.replace(tmp, path)
+
+
+# -- backends --------------------------------------------------------------------------------
+def _local(study: _Study, batches: list[tuple[int, ...]]) -> Iterator[list[dict[str, Any]]]:
+    import numba
+
+    before = numba.get_num_threads()
+    try:
+        for b in batches:
+            yield _run_batch(study, b)
+    finally:
+        numba.set_num_threads(before)
+
+
+def _processes(study: _Study, batches: list[tuple[int, ...]], workers: int
+               ) -> Iterator[list[dict[str, Any]]]:
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    # spawn: forking a process whose OpenMP / numba threads are running is not safe
+    ctx = multiprocessing.get_context("spawn")
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_single_thread)
+    try:
+        pending = {ex.submit(_run_batch, study, b) for b in batches}
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for f in done:
+                yield f.result()
+    finally:
+        ex.shutdown(wait=True, cancel_futures=True)
+
+
+def _dask(study: _Study, batches: list[tuple[int, ...]], workers: int, address: str | None,
+          timeout: float) -> Iterator[list[dict[str, Any]]]:
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise ValueError(
+            "backend 'dask' needs dask[distributed] (pip install 'counterfault[dask]')"
+        ) from None
+    cluster = None
+    if address is None:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        client = Client(cluster)
+    else:
+        try:
+            client = Client(address, timeout=f"{timeout}s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ValueError(
+                f"address: cannot reach the Dask scheduler at {address!r} within"
+                f" {timeout:g} s ({exc})"
+            ) from None
+    try:
+        tag = study.digest()[:16]
+        futs = []
+        for b in batches:
+            key = f"counterfault-robustness-{tag}-" + hashlib.sha1(repr(b).encode()).hexdigest()
+            futs.append(client.submit(_run_batch, study, b, key=key, pure=True))
+        for fut in as_completed(futs):
+            rows = fut.result()
+            fut.release()
+            yield rows
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+# -- results ---------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FailedRun:
+    run: int
+    seed: int
+    reason: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"run": self.run, "seed": self.seed, "reason": self.reason}
+
+
+@dataclass(frozen=True, eq=False)
+class StudyResult:
+    """A finished study: ``table`` has one row per run (sorted by run)."""
+
+    scenario: str
+    mode: str
+    spread: float
+    seed: int
+    parameters: tuple[str, ...]
+    criteria: tuple[Criterion, ...]
+    runs: int
+    table: pd.DataFrame = field(repr=False)
+    out: Path | None = None
+    resumed: int = 0
+    elapsed_s: float = math.nan
+
+    @property
+    def succeeded(self) -> int:
+        return int(self.table["success"].sum())
+
+    @property
+    def success_rate(self) -> float:
+        return self.succeeded / self.runs
+
+    @property
+    def ci95(self) -> tuple[float, float]:
+        return wilson_interval(self.succeeded, self.runs)
+
+    @property
+    def failed(self) -> list[FailedRun]:
+        t = self.table[~self.table["success"]]
+        return [FailedRun(int(r), int(s), str(w))
+                for r, s, w in zip(t["run"], t["seed"], t["reason"], strict=True)]
+
+    @property
+    def errors(self) -> int:
+        return int((self.table["status"] == "error").sum())
+
+    def criterion(self, c: Criterion) -> dict[str, Any]:
+        k = int(self.table[f"success[{c.key}]"].sum())
+        return {**c.to_dict(), "succeeded": k, "success_rate": k / self.runs,
+                "ci95": list(wilson_interval(k, self.runs))}
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "scenario": self.scenario,
+            "mode": self.mode,
+            "spread": self.spread,
+            "seed": self.seed,
+            "parameters": list(self.parameters),
+            "runs": self.runs,
+            "succeeded": self.succeeded,
+            "success_rate": self.success_rate,
+            "ci95": list(self.ci95),
+            "criteria": {c.key: self.criterion(c) for c in self.criteria},
+            "errors": self.errors,
+            "failed": [f.to_dict() for f in self.failed],
+            "resumed": self.resumed,
+            "elapsed_s": self.elapsed_s,
+            "out": str(self.out) if self.out is not None else None,
+        }
+
+    def lines(self) -> list[str]:
+        """A plain-text summary: criteria, rates with Wilson 95 % intervals, failed runs."""
+        lo, hi = self.ci95
+        out = [
+            f"robustness of {self.scenario!r}: {self.mode}, spread +-{self.spread:.0%},"
+            f" {self.runs} runs, root seed {self.seed}",
+            f"drawn: {', '.join(self.parameters)}",
+            "success criteria (the fault set is necessary for the event):",
+        ]
+        for c in self.criteria:
+            d = self.criterion(c)
+            a, b = d["ci95"]
+            out.append(f"  {c.text}: {d['succeeded']}/{self.runs} = {d['success_rate']:.1%}"
+                       f" (95% CI {a:.1%} - {b:.1%})")
+        out.append(f"all criteria: {self.succeeded}/{self.runs} = {self.success_rate:.1%}"
+                   f" (95% CI {lo:.1%} - {hi:.1%})")
+        failed = self.failed
+        if failed:
+            out.append(f"failed runs ({len(failed)}):")
+            out += [f"  run {f.run}: {f.reason}" for f in failed]
+        return out
+
+
+# -- the study -------------------------------------------------------------------------------
+def _check_int(name: str, value: Any, lo: int) -> int:
+    if isinstance(value, bool):
+        raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
+    try:
+        v = operator.index(value)
+    except TypeError:
+        raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}") from None
+    if v < lo:
+        raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
+    return v
+
+
+def auto_batch_size(remaining: int, workers: int) -> int:
+    """Runs per batch: enough for every worker to have work, at most :data:`MAX_BATCH`."""
+    return max(1, min(MAX_BATCH, math.ceil(remaining / max(1, workers))))
+
+
+def run_study(
+    scenario: Scenario,
+    runs: int,
+    spread: float = 0.25,
+    mode: str = "perturbed",
+    seed: int | None = None,
+    workers: int = 1,
+    backend: str = "processes",
+    address: str | None = None,
+    out: str | os.PathLike[str] | None = None,
+    resume: bool = False,
+    batch_size: int | None = None,
+    parameters: Iterable[str] | None = None,
+    criteria: CriteriaSpec | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    parquet: bool = False,
+    connect_timeout: float = 5.0,
+) -> StudyResult:
+    """Run (or, with ``resume``, complete) a robustness study of ``scenario``.
+
+    ``runs`` runs, each with parameters drawn uniform within +-``spread`` of the nominal
+    ones (``parameters``, default :data:`DRAWN`), seeded from ``seed`` (default: the
+    scenario's) and the run index; ``mode`` is ``perturbed`` or ``mismatch`` (see the module
+    doc).  ``workers`` processes (``backend='processes'``) or Dask workers (``'dask'``: a
+    LocalCluster, or the scheduler at ``address``).  ``out`` keeps the per-run table on disk
+    as runs finish; ``resume`` completes a study there.  ``progress(done, total)`` is called
+    with run counts.  Bad input raises ``ValueError``.
+    """
+    t_start = time.perf_counter()
+    if not isinstance(scenario, Scenario):
+        raise ValueError(f"scenario must be a Scenario, got {type(scenario).__name__}")
+    runs = _check_int("runs", runs, 1)
+    workers = _check_int("workers", workers, 1)
+    if batch_size is not None:
+        batch_size = _check_int("batch_size", batch_size, 1)
+    try:
+        spread_f = float(spread)
+    except (TypeError, ValueError):
+        raise ValueError(f"spread must be a number in (0, 1), got {spread!r}") from None
+    if not (math.isfinite(spread_f) and 0.0 < spread_f < 1.0):
+        raise ValueError(f"spread must be in (0, 1) (a fraction of the nominal), got {spread!r}")
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {list(MODES)}, got {mode!r}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
+    if address is not None and backend != "dask":
+        raise ValueError("address is only used with backend='dask'")
+    if address is not None and (not isinstance(address, str) or not address.strip()):
+        raise ValueError(
+            f"address must be a scheduler address like tcp://host:8786, got {address!r}"
+        )
+    if not (math.isfinite(connect_timeout) and connect_timeout > 0):
+        raise ValueError(f"connect_timeout must be > 0 s, got {connect_timeout!r}")
+    root = scenario.seed if seed is None else _check_int("seed", seed, 0)
+    if resume and out is None:
+        raise ValueError("resume needs out (the folder of the study to complete)")
+    if scenario.analysis is None:
+        raise ValueError(f"scenario {scenario.name!r} has no [analysis] section to compare")
+    study = _Study(
+        scenario=scenario,
+        mode=mode,
+        spread=spread_f,
+        seed=root,
+        parameters=resolve_parameters(scenario, parameters),
+        criteria=resolve_criteria(scenario, criteria),
+        runs=runs,
+    )
+    if parquet:
+        try:
+            import pyarrow  # noqa: F401
+        except ImportError:
+            raise ValueError("parquet output needs pyarrow (pip install 'counterfault[parquet]')"
+                             ) from None
+
+    store = _Store(Path(out), study) if out is not None else None
+    results: dict[int, dict[str, Any]] = store.open(resume) if store is not None else {}
+    resumed = len(results)
+    gen: Iterator[list[dict[str, Any]]] | None = None
+    try:
+        todo = [i for i in range(runs) if i not in results]
+        bs = batch_size or auto_batch_size(len(todo), workers)
+        batches = [tuple(todo[j : j + bs]) for j in range(0, len(todo), bs)]
+        if progress is not None:
+            progress(len(results), runs)
+        if batches:
+            if backend == "dask":
+                gen = _dask(study, batches, workers, address, connect_timeout)
+            elif workers == 1 or len(batches) == 1:
+                gen = _local(study, batches)
+            else:
+                gen = _processes(study, batches, min(workers, len(batches)))
+            for rows in gen:
+                new = [r for r in rows if r["run"] not in results]  # a retried batch adds nothing
+                if store is not None:
+                    store.append(new)
+                results.update((r["run"], r) for r in new)
+                if progress is not None:
+                    progress(len(results), runs)
+    finally:
+        if gen is not None:
+            gen.close()  # type: ignore[attr-defined]
+        if store is not None:
+            store.close()
+    missing = [i for i in range(runs) if i not in results]
+    if missing:  # pragma: no cover - a backend that returned less than asked
+        raise RuntimeError(f"runs {missing} were not computed")
+    result = StudyResult(
+        scenario=scenario.name,
+        mode=mode,
+        spread=spread_f,
+        seed=root,
+        parameters=study.parameters,
+        criteria=study.criteria,
+        runs=runs,
+        table=_table(study, [results[i] for i in range(runs)]),
+        out=Path(out) if out is not None else None,
+        resumed=resumed,
+        elapsed_s=time.perf_counter() - t_start,
+    )
+    if store is not None:
+        store.write_json(store.SUMMARY, result.to_dict())
+        if parquet:
+            result.table.to_parquet(store.dir / "runs.parquet", index=False)
+    return result
+
+
+def _table(study: _Study, rows: list[dict[str, Any]]) -> pd.DataFrame:
+    import pandas as pd
+
+    cols = study.columns()[:-1]
+    dtypes = {"int": "int64", "float": "float64", "bool": "bool", "str": "object"}
+    data = {c: pd.Series([r[c] for r in rows], dtype=dtypes[k]) for c, k in cols}
+    return pd.DataFrame(data)
+
+
+def load_study(out: str | os.PathLike[str]) -> tuple[dict[str, Any], pd.DataFrame]:
+    """``study.json`` and the per-run table (so far) of a results folder, read and checked
+    (an incomplete last line is left out, the file is not changed)."""
+    import pandas as pd
+
+    p = Path(out)
+    meta_path = p / _Store.META
+    if not meta_path.exists():
+        raise ValueError(f"{p}: no {_Store.META} here (not a robustness study folder)")
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{meta_path} is damaged (not JSON: {exc})") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise ValueError(f"{meta_path}: not a counterfault robustness study")
+    columns = [(str(c), str(k)) for c, k in meta["columns"]]
+    csv_path = p / _Store.RUNS
+    rows = _read_csv(csv_path, columns, int(meta["runs"]), int(meta["seed"]))[0] if (
+        csv_path.exists()) else {}
+    dtypes = {"int": "int64", "float": "float64", "bool": "bool", "str": "object"}
+    ordered = [rows[i] for i in sorted(rows)]
+    table = pd.DataFrame(
+        {c: pd.Series([r[c] for r in ordered], dtype=dtypes[k]) for c, k in columns[:-1]}
+    )
+    return meta, table
