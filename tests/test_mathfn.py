@@ -27,3 +27,9 @@ def test_tanh_matches_libm_within_four_ulp_and_saturates_exactly():
     worst = max(abs(ftanh(x) - math.tanh(x)) / abs(math.tanh(x)) for x in xs if x != 0)
     assert worst <= 4 * ULP
     assert ftanh(0.0) == 0.0 and ftanh(30.0) == 1.0 and ftanh(-30.0) == -1.0
+
+
+def test_nan_and_infinite_arguments_are_safe():
+    # a diverging world must not make the table lookup read outside the table
+    assert math.isnan(ftanh(math.nan)) and math.isnan(fexp(math.nan))
+    assert ftanh(math.inf) == 1.0 and ftanh(-math.inf) == -1.0 and fexp(-math.inf) == 0.0

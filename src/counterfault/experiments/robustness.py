@@ -263,7 +263,9 @@ def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
     den = 1.0 + z2 / n
     centre = (p + z2 / (2 * n)) / den
     half = z * math.sqrt(p * (1.0 - p) / n + z2 / (4.0 * n * n)) / den
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    lo = 0.0 if k == 0 else max(0.0, centre - half)  # exact at the ends
+    hi = 1.0 if k == n else min(1.0, centre + half)
+    return (lo, hi)
 
 
 # -- the study (everything a worker needs, picklable and pure) ---------------------------------

@@ -29,7 +29,7 @@ from counterfault.scm.expr import Expression
 from counterfault.scm.model import Plant
 from counterfault.sim.mathfn import COMPILED, REFERENCE
 
-KERNEL_FORMAT = 3  # bump when the generated layout changes
+KERNEL_FORMAT = 4  # bump when the generated layout (or mathfn, inlined into it) changes
 
 
 @dataclass(frozen=True)
@@ -85,13 +85,9 @@ class KernelSpec:
 
     @property
     def record_channels(self) -> tuple[str, ...]:
+        """Per-world recorded channels; the exogenous inputs are shared and stored once."""
         p = self.plant
-        return (
-            p.state_names
-            + p.input_names
-            + tuple(f"{s.name}_meas" for s in p.sensors)
-            + ("ref",)
-        )
+        return p.state_names + (p.actuator,) + tuple(f"{s.name}_meas" for s in p.sensors)
 
 
 def _cache_dir() -> Path:
@@ -125,8 +121,26 @@ def _allow_runtime_alias_checks() -> None:
         _LLVM_READY = True
 
 
-def kernel(spec: KernelSpec) -> Callable[..., None]:
-    """The compiled ``advance`` function for ``spec`` (generated, written, imported, cached)."""
+def _structure_key(spec: KernelSpec) -> tuple:
+    p = spec.plant
+    mech = tuple((k, v.source) for k, v in p.mechanisms().items())
+    return (
+        KERNEL_FORMAT, p.name, p.parameter_names, p.input_names, p.fault_ids, p.actuator,
+        p.controlled, tuple(p.sensors), mech, spec.slots, spec.replacements,
+        tuple(sorted(spec.hold)), spec.reductions, spec.symptom_params,
+    )
+
+
+_BY_STRUCTURE: dict[tuple, ModuleType] = {}
+
+
+def kernel(spec: KernelSpec) -> ModuleType:
+    """The compiled kernel module for ``spec``: ``advance`` (chunks of worlds in parallel) and
+    ``_chunk`` (one chunk, no thread pool).  Generated, written, imported and cached; a second
+    request for the same structure costs a dictionary lookup."""
+    key = _structure_key(spec)
+    if key in _BY_STRUCTURE:
+        return _BY_STRUCTURE[key]
     src = generate_source(spec)
     digest = hashlib.sha256(src.encode()).hexdigest()[:16]
     if digest not in _LOADED:
@@ -143,7 +157,8 @@ def kernel(spec: KernelSpec) -> Callable[..., None]:
         sys.modules[name] = mod
         mspec.loader.exec_module(mod)
         _LOADED[digest] = mod
-    return _LOADED[digest].advance
+    _BY_STRUCTURE[key] = _LOADED[digest]
+    return _LOADED[digest]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -412,13 +427,11 @@ def generate_source(spec: KernelSpec) -> str:
     for n in p.state_names:
         add(f"{bb}REC[w, {col}, jr] = X[{sidx[n]}, w]")
         col += 1
-    for n in p.input_names:
-        add(f"{bb}REC[w, {col}, jr] = " + ("U[w]" if n == p.actuator else f"e_{n}"))
-        col += 1
+    add(f"{bb}REC[w, {col}, jr] = U[w]")
+    col += 1
     for si in range(ns):
         add(f"{bb}REC[w, {col}, jr] = Y[{si}, w]")
         col += 1
-    add(f"{bb}REC[w, {col}, jr] = REF[0, jc]")
 
     # advance the event counters
     for e in range(ns + 2):

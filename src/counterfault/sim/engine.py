@@ -277,7 +277,9 @@ def simulate(
     NZ = np.zeros((ngroups, len(sens), block // min(divs)))
     exo_inputs = [u for u in plant.input_names if u != plant.actuator]
     profiles = {"M_L": exo.load, "T_a": exo.ambient}
-    adv = kernel(batch.spec)
+    mod = kernel(batch.spec)
+    # one chunk: call it directly, without a thread pool whose idle threads would spin
+    single = W <= options.chunk
     ol = controller.voltage if isinstance(controller, OpenLoop) else None
     done = 0
     rec_j = 0
@@ -294,17 +296,25 @@ def simulate(
         OL = ol(t_ticks) if ol is not None else np.zeros(nt)
         counts = [(n + d - 1) // d for d in divs]
         streams.block(counts, NZ)
-        adv(
+        args = (
             batch.X, batch.P, batch.FM, batch.FT0, batch.FT1, batch.OV, batch.OT0, batch.OT1,
             batch.grp, EXO, np.ascontiguousarray(REF), OL, NZ, SENS, Y, U, CI, acc, REC, SP,
-            CP, DIV, k0, n, dt, rec_j, options.chunk,
+            CP, DIV, k0, n, dt, rec_j,
         )
+        if single:
+            mod._chunk(*args, 0, W)
+        else:
+            mod.advance(*args, options.chunk)
         done += n
         if rec_div:
             rec_j += (n + rec_div - 1) // rec_div
         if progress is not None:
             progress(done, n_total)
     rec_t = (k_start + rec_div * np.arange(n_rec)) * dt if rec_div else np.zeros(0)
+    # the exogenous inputs are shared by every world: recorded once, as the kernel saw them
+    shared = {name: profiles[name](rec_t) for name in exo_inputs}
+    tick = (np.round(rec_t / dt).astype(np.int64) // ctrl_div) * ctrl_div * dt
+    shared["ref"] = exo.reference(tick)
     sample_counts = {s.name: (n_total + d - 1) // d for s, d in zip(sens, divs, strict=True)}
     sample_counts["control"] = (n_total + ctrl_div - 1) // ctrl_div
     return BatchResult(
@@ -316,6 +326,7 @@ def simulate(
         channels=channels,
         time=rec_t,
         records=REC if rec_div else None,
+        shared=shared,
         reductions={r.name: acc[i].copy() for i, r in enumerate(reductions)},
         sample_counts=sample_counts,
         final_state={s: batch.X[i].copy() for i, s in enumerate(plant.state_names)},

@@ -56,6 +56,7 @@ def _expm1_reduced(r: float) -> float:
 def fexp(x: float) -> float:
     """e^x; results below 2^-1022 (x < -708) flush to 0, +inf above 709.78, NaN stays NaN."""
     xc = min(max(x, -708.0), 709.0)
+    xc = 0.0 if x != x else xc  # NaN must not reach the table index (it would read anywhere)
     n = math.floor(xc * _INV_LN2 + 0.5)
     r = (xc - n * _LN2_HI) - n * _LN2_LO
     y = (_expm1_reduced(r) + 1.0) * _POW2[uint64(n + 1022.0)]  # unsigned: no wraparound
@@ -68,6 +69,7 @@ def fexp(x: float) -> float:
 def ftanh(x: float) -> float:
     """tanh(x) = -expm1(-2|x|) / (2 + expm1(-2|x|)), with the sign of x; exact ±1 past 19.1."""
     a = min(abs(x), 20.0)
+    a = 0.0 if x != x else a  # NaN must not reach the table index
     y = 2.0 * a
     n = math.floor(y * _INV_LN2 + 0.5)
     r = (y - n * _LN2_HI) - n * _LN2_LO
@@ -76,7 +78,8 @@ def ftanh(x: float) -> float:
     em1 = s * q + (s - 1.0)  # e^{-y} - 1 = 2^{-n} (e^{-r} - 1) + (2^{-n} - 1)
     t = -em1 / (2.0 + em1)
     t = 1.0 if a >= 19.1 else t
-    return t if x >= 0 else -t
+    t = t if x >= 0 else -t
+    return x if x != x else t
 
 
 @njit(cache=True, error_model="numpy")

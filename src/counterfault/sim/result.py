@@ -22,7 +22,8 @@ class BatchResult:
     """What one batch run produced.
 
     ``records[w, c, j]`` is channel ``channels[c]`` of world ``w`` at ``time[j]`` (SI units:
-    states, inputs, ``<sensor>_meas`` measurements as last sampled, and ``ref``);
+    states, the actuator input, ``<sensor>_meas`` measurements as last sampled); ``shared``
+    holds the exogenous inputs and ``ref`` at the same times, once for all worlds;
     ``reductions[name][w]`` the streamed reductions; ``sample_counts`` how many samples each
     sensor (and the controller) took; ``final_state`` the state at the end, from which a new
     run can start.
@@ -36,6 +37,7 @@ class BatchResult:
     channels: tuple[str, ...]
     time: np.ndarray
     records: np.ndarray | None
+    shared: Mapping[str, np.ndarray]
     reductions: Mapping[str, np.ndarray]
     sample_counts: Mapping[str, int]
     final_state: Mapping[str, np.ndarray]
@@ -58,6 +60,10 @@ class BatchResult:
         """One recorded channel of one world."""
         if self.records is None:
             raise ValueError("nothing was recorded (record_rate=None)")
+        if name in self.shared:
+            return self.shared[name]
+        if name not in self.channels:
+            raise KeyError(f"no channel {name!r}; channels: {list(self.channels) + list(self.shared)}")
         return self.records[self.index(world), self.channels.index(name)]
 
     def frame(self, world: str | int = 0) -> pd.DataFrame:
@@ -70,6 +76,7 @@ class BatchResult:
         data = {"t": self.time}
         for c, name in enumerate(self.channels):
             data[name] = self.records[w, c]
+        data.update(self.shared)
         return pd.DataFrame(data)
 
     def final(self, world: str | int = 0) -> dict[str, float]:
@@ -87,19 +94,18 @@ class BatchResult:
             "final_state": self.final(w),
         }
         if self.records is not None:
-            ch = self.channels
-            rec = self.records[w]
+            ch = set(self.channels) | set(self.shared)
 
             def peak(n: str) -> float:
-                return float(np.max(rec[ch.index(n)]))
+                return float(np.max(self.channel(n, w)))
 
             if "T_w" in ch:
                 out["max_Tw_C"] = peak("T_w") - ZERO_C
             if "T_h" in ch:
                 out["max_Th_C"] = peak("T_h") - ZERO_C
             if "i_a" in ch:
-                out["rms_current_A"] = float(np.sqrt(np.mean(rec[ch.index("i_a")] ** 2)))
-            if "theta_meas" in ch:
-                e = rec[ch.index("ref")] - rec[ch.index("theta_meas")]
+                out["rms_current_A"] = float(np.sqrt(np.mean(self.channel("i_a", w) ** 2)))
+            if "theta_meas" in ch and "ref" in ch:
+                e = self.channel("ref", w) - self.channel("theta_meas", w)
                 out["rmse_theta_meas_rad"] = float(np.sqrt(np.mean(e**2)))
         return out

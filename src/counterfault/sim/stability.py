@@ -39,10 +39,13 @@ def dt_limit(lam: complex) -> float:
     """Largest dt with |R(lam dt)| <= 1 (bisection along the ray; inf for Re(lam) >= 0)."""
     if lam.real >= 0:
         return float("inf")
+    if abs(lam.imag) <= 1e-12 * abs(lam.real):
+        return RK4_REAL_LIMIT / abs(lam.real)
     lo, hi = 0.0, 10.0 / abs(lam)
-    for _ in range(80):
+    for _ in range(60):  # plain complex arithmetic: ~1 us a step
         mid = 0.5 * (lo + hi)
-        if rk4_amplification(lam * mid) <= 1.0 + 1e-12:
+        z = lam * mid
+        if abs(1 + z + z * z / 2 + z**3 / 6 + z**4 / 24) <= 1.0 + 1e-12:
             lo = mid
         else:
             hi = mid
@@ -87,6 +90,19 @@ def stiff_modes(
     return modes
 
 
+_MODES: dict[tuple, StiffMode] = {}
+
+
+def _stiffest(plant, rhs, params, faults, inputs) -> StiffMode:
+    key = (plant.name, plant.state_names, tuple(sorted(params.items())),
+           tuple(sorted(faults.items())), tuple(sorted(inputs.items())))
+    if key not in _MODES:
+        if len(_MODES) > 4096:
+            _MODES.clear()
+        _MODES[key] = stiff_modes(plant, rhs, params, faults, inputs)[0]
+    return _MODES[key]
+
+
 def check_dt(
     plant: Plant,
     rhs: Callable[..., list[float]],
@@ -97,7 +113,7 @@ def check_dt(
     inputs: Mapping[str, float],
 ) -> StiffMode:
     """The stiffest mode; raise :class:`StabilityError` if dt exceeds its bound."""
-    mode = stiff_modes(plant, rhs, params, faults, inputs)[0]
+    mode = _stiffest(plant, rhs, params, faults, inputs)
     if dt > mode.dt_max:
         hint = ""
         if mode.state == "omega" and "eps" in params:

@@ -1,0 +1,338 @@
+"""Robustness studies: seeding, batching, backends, files (resume, refusal), summary, bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import time
+
+import numpy as np
+import pandas as pd
+import pandas.testing as pdt
+import pytest
+
+import counterfault.experiments.robustness as rb
+from counterfault.experiments.robustness import (
+    DEFAULT_CRITERIA,
+    DRAWN,
+    Criterion,
+    resolve_criteria,
+    run_seeds,
+    run_study,
+    wilson_interval,
+)
+from counterfault.io.scenario import load_scenario
+from counterfault.responsibility.analysis import explain
+
+
+@pytest.fixture(scope="module")
+def ripple():
+    """angle-ripple cut to 5 s: the rotor passes the damaged sector once, nothing overheats."""
+    return load_scenario("angle-ripple").model_copy(update={"duration": 5.0})
+
+
+@pytest.fixture(scope="module")
+def reference(ripple):
+    """6 runs computed in the driver, one batch of 2 runs at a time."""
+    return run_study(ripple, 6, batch_size=2)
+
+
+def _same(a: pd.DataFrame, b: pd.DataFrame) -> None:
+    pdt.assert_frame_equal(a, b, check_exact=True)
+
+
+# -- statistics and seeds --------------------------------------------------------------------
+def test_wilson_interval_known_values():
+    lo, hi = wilson_interval(84, 100)
+    # closed form with z = 1.96: centre 0.827421, half-width 0.071633
+    z = 1.959963984540054
+    p, n = 0.84, 100
+    c = (p + z * z / (2 * n)) / (1 + z * z / n)
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    assert (lo, hi) == pytest.approx((c - h, c + h), abs=1e-15)
+    assert lo == pytest.approx(0.7558, abs=5e-5) and hi == pytest.approx(0.8990, abs=5e-5)
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
+    assert wilson_interval(5, 10) == pytest.approx((0.2366, 0.7634), abs=5e-5)
+    assert all(math.isnan(v) for v in wilson_interval(0, 0))
+
+
+def test_run_seeds_depend_only_on_root_and_index():
+    g1, s1 = run_seeds(7, 3)
+    g2, s2 = run_seeds(7, 3)
+    assert s1 == s2 and np.array_equal(g1.random(5), g2.random(5))
+    seeds = {run_seeds(7, i)[1] for i in range(50)} | {run_seeds(8, i)[1] for i in range(50)}
+    assert len(seeds) == 100
+    assert all(0 <= s < 2**63 for s in seeds)
+
+
+def test_default_criteria_and_parameters():
+    ar = resolve_criteria(load_scenario("angle-ripple"))
+    assert ar == (Criterion(("FEF3",), "angle_ripple"), Criterion(("FMF2",), "winding_overheat"))
+    ov = resolve_criteria(load_scenario("overheating"))
+    assert ov == (Criterion(("FMF1",), "winding_overheat"),)
+    assert set(DEFAULT_CRITERIA) == {"angle-ripple", "overheating"}
+    generic = resolve_criteria(load_scenario("angle-ripple"), {"FMF2+FEF3": "angle_ripple"})
+    assert generic == (Criterion(("FEF3", "FMF2"), "angle_ripple"),)
+    assert generic[0].text == "FEF3+FMF2 necessary for the angle-synchronous ripple"
+    assert not {"eps", "T_ref"} & set(DRAWN)
+    assert not any(p.startswith(("fef", "fmf")) for p in DRAWN)
+
+
+# -- determinism: workers, batching, backends --------------------------------------------------
+def test_per_run_results_do_not_depend_on_batching_or_workers(ripple, reference):
+    t = reference.table
+    assert list(t["run"]) == list(range(6))
+    _same(t, run_study(ripple, 6, batch_size=3).table)
+    _same(t, run_study(ripple, 6, batch_size=1).table)
+    _same(t, run_study(ripple, 6, workers=2, batch_size=3).table)  # two spawned processes
+    # a run of a batch computes bit for bit as the same comparison simulated alone
+    nominal = ripple.nominal_parameters()
+    for i in (0, 4):
+        drawn = {p: float(t[f"param[{p}]"][i]) for p in DRAWN}
+        alone = explain(ripple, parameters={**nominal, **drawn}, seed=int(t["seed"][i]),
+                        record_rate=None)
+        for b in alone.branches:
+            label = "+".join(b.removed) if b.removed else "factual"
+            assert b.scores["max_Tw_C"] == t[f"max_Tw_C[{label}]"][i]
+            assert b.scores["J_angle"] == t[f"J_angle[{label}]"][i]
+
+
+def test_draws_stay_within_the_spread(reference, ripple):
+    nominal = ripple.nominal_parameters()
+    t = reference.table
+    for p in DRAWN:
+        rel = t[f"param[{p}]"] / nominal[p] - 1.0
+        assert (rel.abs() <= 0.25 + 1e-12).all(), p
+    assert t[[f"param[{p}]" for p in DRAWN]].nunique().min() == 6  # every run draws anew
+
+
+def test_mismatch_mode_uses_the_nominal_model_for_counterfactuals(ripple):
+    res = run_study(ripple, 3, mode="mismatch", seed=11, criteria={"FEF3": "angle_ripple"})
+    t = res.table
+    assert "max_Tw_C[model]" in t.columns and "max_Tw_C[factual]" in t.columns
+    for i in range(3):
+        # the model's factual world and removal worlds are the nominal scenario with this
+        # run's noise; the factual world is the drawn motor
+        nominal = explain(ripple, seed=int(t["seed"][i]), record_rate=None)
+        assert t["max_Tw_C[model]"][i] == nominal.factual.scores["max_Tw_C"]
+        assert t["max_Tw_C[FEF3]"][i] == nominal.branch("do(FEF3=0)").scores["max_Tw_C"]
+        nominal_params = ripple.nominal_parameters()
+        drawn = {p: float(t[f"param[{p}]"][i]) for p in DRAWN}
+        real = explain(ripple, parameters={**nominal_params, **drawn}, seed=int(t["seed"][i]),
+                       record_rate=None)
+        assert t["max_Tw_C[factual]"][i] == real.factual.scores["max_Tw_C"]
+
+
+def test_a_run_refused_by_the_simulator_is_a_failed_run_not_a_crash(ripple):
+    # eps (the friction tanh width) down to 0.1 * nominal: some draws break the dt bound
+    kw = dict(parameters=["eps"], spread=0.9, criteria={"FEF3": "angle_ripple"})
+    res = run_study(ripple, 8, batch_size=8, **kw)
+    t = res.table
+    bad = t[t["status"] == "error"]
+    assert 0 < len(bad) < 8
+    assert bad["reason"].str.contains("stability bound").all()
+    assert not bad["success"].any()
+    assert res.errors == len(bad) and {f.run for f in res.failed} >= set(bad["run"])
+    _same(t, run_study(ripple, 8, batch_size=1, **kw).table)  # the others are unaffected
+
+
+# -- files: resume, refusal --------------------------------------------------------------------
+class _Stop(Exception):
+    pass
+
+
+def test_interrupted_study_resumes_without_recomputing_or_duplicating(ripple, reference,
+                                                                       tmp_path, monkeypatch):
+    out = tmp_path / "study"
+
+    def stop_after_first_batch(done, total):
+        if done >= 2:
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        run_study(ripple, 6, out=out, batch_size=2, progress=stop_after_first_batch)
+    lines = (out / "runs.csv").read_text().splitlines()
+    assert len(lines) == 1 + 2  # header + the finished batch
+    # an interruption in the middle of a write leaves an incomplete line: it is recomputed
+    with open(out / "runs.csv", "a") as fh:
+        fh.write(lines[-1][:40].replace(",1,", ",2,", 1))
+
+    computed: list[int] = []
+    real = rb._run_batch
+
+    def counting(study, indices):
+        computed.extend(indices)
+        return real(study, indices)
+
+    monkeypatch.setattr(rb, "_run_batch", counting)
+    calls = []
+    res = run_study(ripple, 6, out=out, resume=True, batch_size=2,
+                    progress=lambda d, n: calls.append((d, n)))
+    assert sorted(computed) == [2, 3, 4, 5]
+    assert res.resumed == 2 and calls[0] == (2, 6) and calls[-1] == (6, 6)
+    _same(res.table, reference.table)
+    runs = pd.read_csv(out / "runs.csv")["run"]
+    assert sorted(runs) == list(range(6))
+    # resuming a complete study computes nothing and returns the same table
+    computed.clear()
+    again = run_study(ripple, 6, out=out, resume=True)
+    assert computed == [] and again.resumed == 6
+    _same(again.table, reference.table)
+    meta, table = rb.load_study(out)
+    assert meta["runs"] == 6 and meta["mode"] == "perturbed"
+    _same(table, reference.table)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["runs"] == 6 and summary["succeeded"] == reference.succeeded
+
+
+def test_foreign_or_damaged_results_are_refused_not_overwritten(ripple, tmp_path):
+    out = tmp_path / "s"
+    run_study(ripple, 2, out=out)
+    csv_path, meta_path = out / "runs.csv", out / "study.json"
+    good_csv, good_meta = csv_path.read_bytes(), meta_path.read_bytes()
+
+    def refused(match, **kw):
+        args = dict(out=out, resume=True) | kw
+        with pytest.raises(ValueError, match=match):
+            run_study(ripple, args.pop("runs", 2), **args)
+
+    refused("already holds a study", resume=False)
+    refused("different study.*spread", spread=0.3)
+    refused("different study.*runs", runs=3)
+    refused("different study.*mode", mode="mismatch")
+    refused("different study.*seed", seed=99)
+    with pytest.raises(ValueError, match="different study.*scenario_hash"):
+        run_study(ripple.model_copy(update={"duration": 4.0}), 2, out=out, resume=True)
+    assert csv_path.read_bytes() == good_csv and meta_path.read_bytes() == good_meta
+
+    text = good_csv.decode()
+    head, row0, row1 = text.splitlines()
+    for damaged, match in [
+        (text.replace(row1.split(",")[7], "12.5", 1), "checksum"),  # an altered value
+        (text + row1 + "\n", "listed twice"),
+        (head.replace("run", "Run", 1) + "\n" + row0 + "\n", "columns differ"),
+        ("some,other,table\n1,2,3\n", "columns differ"),
+    ]:
+        csv_path.write_text(damaged)
+        refused(match)
+        assert csv_path.read_text() == damaged  # left as it was
+    csv_path.write_bytes(b"\xff\xfe\x00binary\n")
+    refused("not UTF-8")
+    csv_path.write_bytes(good_csv)
+
+    meta_path.write_text("{not json")
+    refused("damaged")
+    meta_path.write_text(json.dumps({"format": "something-else/1"}))
+    refused("not a counterfault robustness study")
+    meta_path.unlink()
+    refused("without study.json")  # a results file of unknown origin
+    assert csv_path.read_bytes() == good_csv
+
+
+# -- summary ----------------------------------------------------------------------------------
+def test_summary_and_reasons(reference):
+    d = reference.to_dict()
+    json.dumps(d)  # plain JSON
+    for k in ("scenario", "mode", "runs", "succeeded", "success_rate", "ci95", "criteria"):
+        assert k in d
+    assert d["scenario"] == "angle-ripple" and d["runs"] == 6
+    assert d["success_rate"] == d["succeeded"] / 6
+    assert d["ci95"] == list(wilson_interval(d["succeeded"], 6))
+    assert set(d["criteria"]) == {"FEF3:angle_ripple", "FMF2:winding_overheat"}
+    # in 5 s nothing overheats: every run fails FMF2 and says why
+    fmf2 = d["criteria"]["FMF2:winding_overheat"]
+    assert fmf2["succeeded"] == 0 and fmf2["ci95"][0] == 0.0
+    assert len(d["failed"]) == 6
+    assert all("the factual world did not overheat" in f["reason"] for f in d["failed"])
+    text = "\n".join(reference.lines())
+    assert "FMF2 necessary for winding overheating: 0/6" in text and "95% CI" in text
+
+
+# -- bad input ----------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        (dict(runs=0), "runs must be an integer >= 1"),
+        (dict(runs=-3), "runs must be"),
+        (dict(runs=2.5), "runs must be"),
+        (dict(runs=True), "runs must be"),
+        (dict(spread=0.0), r"spread must be in \(0, 1\)"),
+        (dict(spread=1.0), "spread must be"),
+        (dict(spread=-0.2), "spread must be"),
+        (dict(spread=float("nan")), "spread must be"),
+        (dict(spread="wide"), "spread must be"),
+        (dict(parameters=["R0", "nope"]), r"unknown parameter\(s\) \['nope'\]"),
+        (dict(mode="sideways"), "mode must be one of"),
+        (dict(backend="threads"), "backend must be one of"),
+        (dict(workers=0), "workers must be"),
+        (dict(batch_size=0), "batch_size must be"),
+        (dict(address="tcp://127.0.0.1:8786"), "only used with backend='dask'"),
+        (dict(resume=True), "resume needs out"),
+        (dict(criteria={"FEF3": "meltdown"}), "unknown event"),
+        (dict(criteria={"FEF1": "winding_overheat"}), "no world without exactly FEF1"),
+        (dict(criteria={"FEF3": "housing_overheat"}), "not scored"),
+    ],
+)
+def test_bad_input_is_refused(ripple, kw, match):
+    args = dict(runs=2) | kw
+    with pytest.raises(ValueError, match=match):
+        run_study(ripple, args.pop("runs"), **args)
+
+
+def test_scenario_without_criteria_is_refused(ripple):
+    other = ripple.model_copy(update={"name": "my-motor"})
+    with pytest.raises(ValueError, match="has no success criteria"):
+        run_study(other, 2)
+    assert run_study(other, 1, criteria={"FEF3": "angle_ripple"}).runs == 1
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_unreachable_scheduler_is_a_quick_clear_error(ripple):
+    pytest.importorskip("distributed")
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match="cannot reach the Dask scheduler"):
+        run_study(ripple, 2, backend="dask", address=f"tcp://127.0.0.1:{_free_port()}",
+                  connect_timeout=1.0)
+    assert time.perf_counter() - t0 < 10
+
+
+# -- dask ----------------------------------------------------------------------------------------
+def test_dask_backend_gives_the_same_runs(ripple, reference, tmp_path):
+    pytest.importorskip("distributed")
+    res = run_study(ripple, 6, backend="dask", workers=2, batch_size=2, out=tmp_path / "d")
+    _same(res.table, reference.table)
+
+
+@pytest.mark.slow
+def test_killed_dask_worker_loses_and_duplicates_nothing(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    sc = load_scenario("angle-ripple").model_copy(update={"duration": 40.0})
+    kw = dict(criteria={"FEF3": "angle_ripple"}, batch_size=2)
+    expected = run_study(sc, 8, **kw).table
+    killed: list[int] = []
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        scheduler = cluster.scheduler  # in this process: no second client needed
+
+        def kill_a_busy_worker(done, total):
+            if done == 0 or killed:
+                return
+            busy = [ws for ws in list(scheduler.workers.values()) if ws.processing]
+            if busy:
+                os.kill(busy[0].pid, signal.SIGKILL)
+                killed.append(busy[0].pid)
+
+        res = run_study(sc, 8, backend="dask", address=cluster.scheduler_address,
+                        out=tmp_path / "k", progress=kill_a_busy_worker, **kw)
+    assert killed, "no worker was busy when the first batch came back"
+    _same(res.table, expected)
+    runs = pd.read_csv(tmp_path / "k" / "runs.csv")["run"]
+    assert sorted(runs) == list(range(8))
