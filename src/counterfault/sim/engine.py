@@ -211,6 +211,42 @@ def build_batch(
     return Batch(spec, X, P, FM, FT0, FT1, OV, OT0, OT1, grp, stiffest)
 
 
+#: SIMD lanes of the compiled world loop (4 doubles: LLVM prefers 256-bit vectors here).
+LANES = 4
+#: smallest chunk of worlds worth a thread of its own (see _layout)
+MIN_PARALLEL_CHUNK = 16
+
+
+def _layout(n_worlds: int, max_chunk: int) -> tuple[int, int]:
+    """(padded world count, chunk size): whole vectors only, parallel only where it pays.
+
+    A batch of 6 worlds would otherwise run 4 in the vector loop and 2 in its slow scalar
+    remainder; padded to 8 it runs as two full vectors.  Padding worlds are copies of the last
+    one; a world's bits do not depend on its lane, so they change nothing and are dropped from
+    the result.  Chunks handed to different threads hold at least 16 worlds: with fewer, the
+    threads write the same cache lines of the state arrays at every step (false sharing) and
+    two threads run slower than one.
+    """
+    import numba
+
+    if n_worlds <= 1:
+        return n_worlds, max(1, max_chunk)
+    padded = -(-n_worlds // LANES) * LANES
+    threads = max(1, numba.get_num_threads())
+    if padded < 2 * MIN_PARALLEL_CHUNK or threads == 1:
+        return padded, max(padded, max_chunk)
+    per_thread = -(-padded // threads)
+    chunk = max(MIN_PARALLEL_CHUNK, min(max_chunk, -(-per_thread // LANES) * LANES))
+    return padded, chunk
+
+
+def _pad(batch: Batch, width: int) -> None:
+    for name in ("X", "P", "FM", "FT0", "FT1", "OV", "OT0", "OT1", "grp"):
+        a = getattr(batch, name)
+        extra = np.repeat(a[..., -1:], width - a.shape[-1], axis=-1)
+        setattr(batch, name, np.ascontiguousarray(np.concatenate([a, extra], axis=-1)))
+
+
 def simulate(
     plant: Plant,
     worlds: Sequence[World],
@@ -236,6 +272,10 @@ def simulate(
     sensors = sensors if sensors is not None else SensorConfig()
     sp = dict(symptom_params or {})
     batch = build_batch(plant, worlds, exo, options, reductions, list(sp))
+    W_real = len(worlds)
+    W, chunk = _layout(W_real, options.chunk)
+    if W > W_real:
+        _pad(batch, W)
     ngroups = int(batch.grp.max()) + 1
     if len(seeds) < ngroups:
         raise ValueError(f"{ngroups} noise groups need {ngroups} seeds, got {len(seeds)}")
@@ -252,7 +292,6 @@ def simulate(
     if k_start % lcm:
         raise ValueError(f"t0 = {options.t0!r} s must be a multiple of {lcm * dt:g} s")
     n_total = int(round(options.duration / dt))
-    W = len(worlds)
     # block length: ~block_seconds, a multiple of every divisor, noise buffer <= ~64 MB
     per_step_noise = ngroups * len(sens) * 8
     max_steps = max(lcm, int(64e6 / per_step_noise) // lcm * lcm)
@@ -279,7 +318,7 @@ def simulate(
     profiles = {"M_L": exo.load, "T_a": exo.ambient}
     mod = kernel(batch.spec)
     # one chunk: call it directly, without a thread pool whose idle threads would spin
-    single = W <= options.chunk
+    single = W <= chunk
     ol = controller.voltage if isinstance(controller, OpenLoop) else None
     done = 0
     rec_j = 0
@@ -304,7 +343,7 @@ def simulate(
         if single:
             mod._chunk(*args, 0, W)
         else:
-            mod.advance(*args, options.chunk)
+            mod.advance(*args, chunk)
         done += n
         if rec_div:
             rec_j += (n + rec_div - 1) // rec_div
@@ -325,11 +364,11 @@ def simulate(
         duration=n_total * dt,
         channels=channels,
         time=rec_t,
-        records=REC if rec_div else None,
+        records=REC[:W_real] if rec_div else None,
         shared=shared,
-        reductions={r.name: acc[i].copy() for i, r in enumerate(reductions)},
+        reductions={r.name: acc[i, :W_real].copy() for i, r in enumerate(reductions)},
         sample_counts=sample_counts,
-        final_state={s: batch.X[i].copy() for i, s in enumerate(plant.state_names)},
-        controller_state={"integrator": CI.copy(), "command": U.copy()},
+        final_state={s: batch.X[i, :W_real].copy() for i, s in enumerate(plant.state_names)},
+        controller_state={"integrator": CI[:W_real].copy(), "command": U[:W_real].copy()},
         stiffest_dt_max=min(batch.stiffest) if batch.stiffest else math.nan,
     )
