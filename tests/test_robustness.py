@@ -16,10 +16,10 @@ import pytest
 
 import counterfault.experiments.robustness as rb
 from counterfault.experiments.robustness import (
-    DEFAULT_CRITERIA,
     DRAWN,
     Criterion,
     resolve_criteria,
+    resolve_parameters,
     run_seeds,
     run_study,
     wilson_interval,
@@ -73,7 +73,7 @@ def test_default_criteria_and_parameters():
     assert ar == (Criterion(("FEF3",), "angle_ripple"), Criterion(("FMF2",), "winding_overheat"))
     ov = resolve_criteria(load_scenario("overheating"))
     assert ov == (Criterion(("FMF1",), "winding_overheat"),)
-    assert set(DEFAULT_CRITERIA) == {"angle-ripple", "overheating"}
+    assert resolve_parameters(load_scenario("overheating")) == DRAWN
     generic = resolve_criteria(load_scenario("angle-ripple"), {"FMF2+FEF3": "angle_ripple"})
     assert generic == (Criterion(("FEF3", "FMF2"), "angle_ripple"),)
     assert generic[0].text == "FEF3+FMF2 necessary for the angle-synchronous ripple"
@@ -139,6 +139,18 @@ def test_a_run_refused_by_the_simulator_is_a_failed_run_not_a_crash(ripple):
     _same(t, run_study(ripple, 8, batch_size=1, **kw).table)  # the others are unaffected
 
 
+def test_negative_controls_are_optional_and_identical_to_the_factual_world():
+    sc = load_scenario("overheating").model_copy(update={"duration": 2.0})
+    lean = run_study(sc, 3, seed=5).table
+    full = run_study(sc, 3, seed=5, negative_controls=True).table
+    assert "max_Tw_C[FEF2]" not in lean.columns  # FEF2, FMF2 are inactive in the scenario
+    assert full["identical[FEF2]"].all() and full["identical[FMF2]"].all()
+    assert (full["dTw_C[FEF2]"] == 0.0).all()
+    _same(lean, full[lean.columns])
+    mism = run_study(sc, 2, seed=5, mode="mismatch", negative_controls=True).table
+    assert mism["identical[FMF2]"].all()  # identical to the model's factual world
+
+
 # -- files: resume, refusal --------------------------------------------------------------------
 class _Stop(Exception):
     pass
@@ -186,6 +198,24 @@ def test_interrupted_study_resumes_without_recomputing_or_duplicating(ripple, re
     _same(table, reference.table)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["runs"] == 6 and summary["succeeded"] == reference.succeeded
+
+
+def test_parquet_copy_and_scenario_by_name(tmp_path, reference):
+    pytest.importorskip("pyarrow")
+    sc = load_scenario("angle-ripple").model_copy(update={"duration": 5.0})
+    res = run_study(sc, 6, out=tmp_path, parquet=True)
+    _same(pd.read_parquet(tmp_path / "runs.parquet"), reference.table)
+    assert res.to_dict()["out"] == str(tmp_path)
+    with pytest.raises(ValueError, match="not a built-in scenario name"):
+        run_study("no-such-scenario", 2)
+
+
+def test_auto_batch_size():
+    assert rb.auto_batch_size(100, 2) == 13  # 8 batches: 4 per worker
+    assert rb.auto_batch_size(100, 1) == 25
+    assert rb.auto_batch_size(10, 2) == 5  # both workers get a batch
+    assert rb.auto_batch_size(1000, 2) == rb.MAX_BATCH
+    assert rb.auto_batch_size(1, 4) == 1
 
 
 def test_foreign_or_damaged_results_are_refused_not_overwritten(ripple, tmp_path):
@@ -295,13 +325,18 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_unreachable_scheduler_is_a_quick_clear_error(ripple):
-    pytest.importorskip("distributed")
+def test_unreachable_scheduler_is_a_quick_clear_error(ripple, tmp_path):
+    distributed = pytest.importorskip("distributed")
     t0 = time.perf_counter()
     with pytest.raises(ValueError, match="cannot reach the Dask scheduler"):
         run_study(ripple, 2, backend="dask", address=f"tcp://127.0.0.1:{_free_port()}",
-                  connect_timeout=1.0)
+                  connect_timeout=1.0, out=tmp_path / "never")
     assert time.perf_counter() - t0 < 10
+    assert not (tmp_path / "never").exists()  # refused before anything was written
+    with distributed.LocalCluster(n_workers=0, dashboard_address=None) as empty:
+        with pytest.raises(ValueError, match="has no worker"):
+            run_study(ripple, 2, backend="dask", address=empty.scheduler_address,
+                      connect_timeout=0.5)
 
 
 # -- dask ----------------------------------------------------------------------------------------

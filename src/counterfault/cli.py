@@ -245,6 +245,53 @@ def reproduce(
         print(_dumps(results[0] if len(results) == 1 else {"experiments": results}))
 
 
+class Mode(str, Enum):
+    perturbed = "perturbed"
+    mismatch = "mismatch"
+
+
+class Backend(str, Enum):
+    processes = "processes"
+    dask = "dask"
+
+
+@app.command()
+def robustness(
+    scenario: Annotated[str, typer.Argument(help="scenario TOML file or built-in name")],
+    runs: Annotated[int, typer.Option("--runs", help="number of randomised runs")] = 100,
+    spread: Annotated[float, typer.Option(help="half-width of the uniform draw, in (0, 1)")] = 0.25,
+    mode: Annotated[Mode, typer.Option(help="perturbed: all worlds use the drawn motor; mismatch: "
+                                       "only the factual one, the counterfactuals use the model")] = Mode.perturbed,
+    seed: Annotated[int | None, typer.Option(help="root seed (default: the scenario's)")] = None,
+    workers: Annotated[int, typer.Option(help="worker processes")] = 1,
+    backend: Annotated[Backend, typer.Option(help="processes (local) or dask")] = Backend.processes,
+    address: Annotated[str | None, typer.Option(help="Dask scheduler address (default: a LocalCluster)")] = None,
+    out_dir: Annotated[Path | None, typer.Option("--out", help="keep the per-run table here (appended as runs finish)")] = None,
+    resume: Annotated[bool, typer.Option(help="complete the study in --out without recomputing a run")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="print one JSON object on stdout")] = False,
+    parquet: Annotated[bool, typer.Option(help="also write runs.parquet at the end")] = False,
+) -> None:
+    """Randomised-parameter robustness study: how often do the verdicts hold?"""
+    from counterfault.experiments.robustness import run_study
+
+    with _user_errors():
+        sc = _load(scenario)
+        with _progress(f"{sc.name}: {runs} runs ({mode.value})") as cb:
+            res = run_study(sc, runs, spread=spread, mode=mode.value, seed=seed,
+                            workers=workers, backend=backend.value, address=address,
+                            out=out_dir, resume=resume, progress=cb, parquet=parquet)
+    if as_json:
+        print(_dumps(res.to_dict()))
+        return
+    for line in res.lines():
+        out.print(line, highlight=False, markup=False)
+    if out_dir is not None:
+        from counterfault.report.figures import robustness_figure
+
+        fig = robustness_figure(res, out_dir / "robustness.png")
+        out.print(f"  wrote {out_dir / 'runs.csv'}, {out_dir / 'summary.json'}, {fig}")
+
+
 @app.command()
 def scenarios(
     show: Annotated[str | None, typer.Option(help="print this built-in scenario's TOML")] = None,

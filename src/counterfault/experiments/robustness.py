@@ -11,6 +11,9 @@ motor parameters and counts how often the scenario's *success criteria* hold (fo
   and controller (is the verdict robust to a wrong model?).  The model's own factual world is
   reported beside the real one (columns ``...[model]``).
 
+In both modes the controller is the analyst's: its feed-forward gains come from the nominal
+parameters (as in :func:`~counterfault.responsibility.analysis.explain`).
+
 Each drawn parameter is uniform in ``[nominal (1 - spread), nominal (1 + spread)]``
 (:data:`DRAWN` lists the default ones: the physical motor parameters, not ``eps``, ``T_ref``
 or fault shapes).  Everything random about run ``i`` comes from
@@ -22,7 +25,9 @@ Work is cut into *batches of runs*; a batch is one :func:`~counterfault.sim.engi
 call stepping the worlds of all its runs together (run ``r`` of the batch is noise group
 ``r``), then sliced per run and compared with :func:`~counterfault.responsibility.analysis.
 compare`.  The kernel is lane independent (no fastmath), so a run computes bit for bit the
-same in any batch.
+same in any batch.  Removing a fault that is inactive in the factual world (a negative
+control) gives the factual world again by construction; those worlds are left out unless
+``negative_controls=True``.  Processes are spawned and step one thread each.
 
 Files (``out``): ``study.json`` (what the study is: format, scenario hash, mode, spread, root
 seed, runs, drawn parameters, criteria, columns) is written first; ``runs.csv`` gets one row
@@ -76,17 +81,8 @@ DRAWN: tuple[str, ...] = (
 MODES = ("perturbed", "mismatch")
 BACKENDS = ("processes", "dask")
 
-#: Success criteria of the built-in scenarios, in the generic form ``{fault set: event}``
-#: (a fault set is one fault id or several joined by ``+``; events: ``winding_overheat``,
-#: ``housing_overheat``, ``angle_ripple``).  A criterion holds in a run when the fault set is
-#: necessary for the event: the event happens in the factual world and not in the world
-#: without those faults.
-DEFAULT_CRITERIA: dict[str, dict[str, str]] = {
-    "angle-ripple": {"FEF3": "angle_ripple", "FMF2": "winding_overheat"},
-    "overheating": {"FMF1": "winding_overheat"},
-}
-
-#: The largest batch the automatic batching forms (runs per simulate() call).
+#: The automatic batching forms batches of MIN_BATCH to MAX_BATCH runs (per simulate() call).
+MIN_BATCH = 8
 MAX_BATCH = 25
 #: The two-sided 95 % standard normal quantile.
 Z95 = 1.959963984540054
@@ -137,8 +133,9 @@ def resolve_criteria(
     """The success criteria of a study, validated against the scenario's worlds.
 
     ``criteria`` (generic form ``{fault set: event}``, or ``Criterion`` objects or
-    ``(fault set, event)`` pairs) wins; then a ``robustness.criteria`` table of the scenario
-    if it has one; then :data:`DEFAULT_CRITERIA` for the scenario's name.
+    ``(fault set, event)`` pairs) wins; else the scenario's ``[robustness.criteria]`` table
+    (``{fault set: event}``: the fault set, one id or several joined by ``+``, must be
+    necessary for the event -- it happens in the factual world and not without them).
     """
     if scenario.analysis is None:
         raise ValueError(f"scenario {scenario.name!r} has no [analysis] section to compare")
@@ -146,12 +143,10 @@ def resolve_criteria(
         rob = getattr(scenario, "robustness", None)
         criteria = getattr(rob, "criteria", None) if rob is not None else None
     if criteria is None:
-        criteria = DEFAULT_CRITERIA.get(scenario.name)
-    if criteria is None:
         raise ValueError(
-            f"scenario {scenario.name!r} has no success criteria: give them as"
-            " {fault set: event}, e.g. {'FMF1': 'winding_overheat'}; built-in criteria exist"
-            f" for {sorted(DEFAULT_CRITERIA)}"
+            f"scenario {scenario.name!r} has no success criteria: add a [robustness.criteria]"
+            " table {fault set = event}, e.g. FMF1 = \"winding_overheat\" (the built-in"
+            " scenarios have one)"
         )
     pairs: list[tuple[Any, Any]] = []
     if isinstance(criteria, Mapping):
@@ -278,6 +273,19 @@ class _Study:
     parameters: tuple[str, ...]
     criteria: tuple[Criterion, ...]
     runs: int
+    negative_controls: bool = False
+
+    def removal_sets(self, plant: Plant) -> list[tuple[str, ...]]:
+        """The scenario's removal sets, less the negative controls (sets of faults inactive in
+        the factual world, whose worlds equal the factual one by construction) unless they
+        are asked for or a criterion names them."""
+        sc = self.scenario
+        sets = removal_sets(sc, plant)
+        if self.negative_controls:
+            return sets
+        active = {f.id for f in sc.factual_world(plant).faults if f.magnitude != 0.0}
+        named = {frozenset(c.faults) for c in self.criteria}
+        return [s for s in sets if set(s) & active or frozenset(s) in named]
 
     # structure of the comparison (branch labels), from the scenario alone
     def layout(self) -> tuple[list[str], list[str], list[str], list[str]]:
@@ -285,7 +293,7 @@ class _Study:
         sc = self.scenario
         assert sc.analysis is not None
         plant = sc.build_plant()
-        sets = removal_sets(sc, plant)
+        sets = self.removal_sets(plant)
         active = {f.id for f in sc.factual_world(plant).faults if f.magnitude != 0.0}
         removals = ["+".join(s) for s in sets]
         branches = ["factual"] + (["model"] if self.mode == "mismatch" else []) + removals
@@ -315,7 +323,9 @@ class _Study:
         return cols
 
     def scenario_hash(self) -> str:
-        return hashlib.sha256(self.scenario.model_dump_json().encode()).hexdigest()
+        """Of everything in the scenario that can change a result (not its description)."""
+        text = self.scenario.model_dump_json(exclude={"description"})
+        return hashlib.sha256(text.encode()).hexdigest()
 
     def meta(self) -> dict[str, Any]:
         return {
@@ -328,6 +338,7 @@ class _Study:
             "runs": self.runs,
             "parameters": list(self.parameters),
             "criteria": [c.key for c in self.criteria],
+            "negative_controls": self.negative_controls,
             "columns": [list(c) for c in self.columns()],
         }
 
@@ -364,7 +375,7 @@ class _Runner:
         self.study = study
         self.sc = sc
         self.plant = sc.build_plant()
-        self.sets = removal_sets(sc, self.plant)
+        self.sets = study.removal_sets(self.plant)
         self.nominal = sc.nominal_parameters(self.plant)
         self.model = sc.factual_world(self.plant)  # nominal parameters, resolved fault shapes
         self.st: ScoreSettings = settings_from(sc)
@@ -767,8 +778,35 @@ def _processes(study: _Study, batches: list[tuple[int, ...]], workers: int
         ex.shutdown(wait=True, cancel_futures=True)
 
 
-def _dask(study: _Study, batches: list[tuple[int, ...]], workers: int, address: str | None,
-          timeout: float) -> Iterator[list[dict[str, Any]]]:
+def _dask_connect(address: str, timeout: float) -> Any:
+    """A client of the scheduler at ``address`` with at least one worker, or ValueError."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ValueError(
+            "backend 'dask' needs dask[distributed] (pip install 'counterfault[dask]')"
+        ) from None
+    try:
+        client = Client(address, timeout=f"{timeout}s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ValueError(
+            f"address: cannot reach the Dask scheduler at {address!r} within {timeout:g} s"
+            f" ({exc})"
+        ) from None
+    try:
+        client.wait_for_workers(1, timeout=timeout)
+    except (OSError, TimeoutError) as exc:
+        client.close()
+        raise ValueError(f"address: the Dask scheduler at {address!r} has no worker ({exc})"
+                         ) from None
+    return client
+
+
+def _dask(study: _Study, batches: list[tuple[int, ...]], workers: int, client: Any | None
+          ) -> Iterator[list[dict[str, Any]]]:
+    """Batches as Dask tasks; ``client`` (connected to a given scheduler) or a LocalCluster
+    of ``workers`` single-threaded processes.  Tasks are pure and keyed by what they compute,
+    so a task lost with its worker is simply computed again; the driver writes the rows."""
     try:
         from distributed import Client, LocalCluster, as_completed
     except ImportError:
@@ -776,19 +814,11 @@ def _dask(study: _Study, batches: list[tuple[int, ...]], workers: int, address: 
             "backend 'dask' needs dask[distributed] (pip install 'counterfault[dask]')"
         ) from None
     cluster = None
-    if address is None:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
-        client = Client(cluster)
-    else:
-        try:
-            client = Client(address, timeout=f"{timeout}s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise ValueError(
-                f"address: cannot reach the Dask scheduler at {address!r} within"
-                f" {timeout:g} s ({exc})"
-            ) from None
     try:
+        if client is None:
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
+            client = Client(cluster)
         tag = study.digest()[:16]
         futs = []
         for b in batches:
@@ -799,7 +829,8 @@ def _dask(study: _Study, batches: list[tuple[int, ...]], workers: int, address: 
             fut.release()
             yield rows
     finally:
-        client.close()
+        if client is not None:
+            client.close()
         if cluster is not None:
             cluster.close()
 
@@ -914,12 +945,17 @@ def _check_int(name: str, value: Any, lo: int) -> int:
 
 
 def auto_batch_size(remaining: int, workers: int) -> int:
-    """Runs per batch: enough for every worker to have work, at most :data:`MAX_BATCH`."""
-    return max(1, min(MAX_BATCH, math.ceil(remaining / max(1, workers))))
+    """Runs per batch: about four batches per worker (progress, little to lose when
+    interrupted), within [:data:`MIN_BATCH`, :data:`MAX_BATCH`] runs so that many worlds step
+    together, and never so many that a worker is left without a batch."""
+    workers = max(1, workers)
+    per_worker = math.ceil(remaining / workers)
+    want = max(MIN_BATCH, math.ceil(remaining / (4 * workers)))
+    return max(1, min(per_worker, MAX_BATCH, want))
 
 
 def run_study(
-    scenario: Scenario,
+    scenario: Scenario | str | os.PathLike[str],
     runs: int,
     spread: float = 0.25,
     mode: str = "perturbed",
@@ -933,20 +969,36 @@ def run_study(
     parameters: Iterable[str] | None = None,
     criteria: CriteriaSpec | None = None,
     progress: Callable[[int, int], None] | None = None,
+    negative_controls: bool = False,
     parquet: bool = False,
     connect_timeout: float = 5.0,
 ) -> StudyResult:
     """Run (or, with ``resume``, complete) a robustness study of ``scenario``.
 
-    ``runs`` runs, each with parameters drawn uniform within +-``spread`` of the nominal
+    ``scenario`` is a :class:`Scenario`, a scenario file or a built-in name.  ``runs`` runs,
+    each with parameters drawn uniform within +-``spread`` of the nominal
     ones (``parameters``, default :data:`DRAWN`), seeded from ``seed`` (default: the
     scenario's) and the run index; ``mode`` is ``perturbed`` or ``mismatch`` (see the module
-    doc).  ``workers`` processes (``backend='processes'``) or Dask workers (``'dask'``: a
-    LocalCluster, or the scheduler at ``address``).  ``out`` keeps the per-run table on disk
+    doc).  ``workers`` processes (``backend='processes'``; one worker computes in this process)
+    or Dask workers (``'dask'``: a LocalCluster of ``workers`` single-threaded processes, or
+    the scheduler at ``address``, reached within ``connect_timeout`` s, with its own
+    workers).  ``batch_size`` runs are stepped together per simulate() call (default
+    :func:`auto_batch_size`); no result depends on it.  ``out`` keeps the per-run table on disk
     as runs finish; ``resume`` completes a study there.  ``progress(done, total)`` is called
-    with run counts.  Bad input raises ``ValueError``.
+    with run counts.  ``criteria`` overrides the scenario's success criteria
+    (:func:`resolve_criteria`).  The removal of faults inactive in the factual world (the
+    negative controls) gives the factual world again by construction and bears on no
+    criterion, so it is only simulated with ``negative_controls=True`` (columns
+    ``identical[...]``).  Bad input raises ``ValueError``.
+
+    With ``workers > 1`` the processes are *spawned* (forking a process whose OpenMP threads
+    run is unsafe): a script calling this needs the usual ``if __name__ == "__main__":``.
     """
     t_start = time.perf_counter()
+    if isinstance(scenario, (str, os.PathLike)):
+        from counterfault.io.scenario import load_scenario
+
+        scenario = load_scenario(scenario)  # a ScenarioError is a ValueError
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario must be a Scenario, got {type(scenario).__name__}")
     runs = _check_int("runs", runs, 1)
@@ -969,7 +1021,11 @@ def run_study(
         raise ValueError(
             f"address must be a scheduler address like tcp://host:8786, got {address!r}"
         )
-    if not (math.isfinite(connect_timeout) and connect_timeout > 0):
+    try:
+        timeout = float(connect_timeout)
+    except (TypeError, ValueError):
+        timeout = math.nan
+    if not (math.isfinite(timeout) and timeout > 0):
         raise ValueError(f"connect_timeout must be > 0 s, got {connect_timeout!r}")
     root = scenario.seed if seed is None else _check_int("seed", seed, 0)
     if resume and out is None:
@@ -984,6 +1040,7 @@ def run_study(
         parameters=resolve_parameters(scenario, parameters),
         criteria=resolve_criteria(scenario, criteria),
         runs=runs,
+        negative_controls=bool(negative_controls),
     )
     if parquet:
         try:
@@ -992,11 +1049,13 @@ def run_study(
             raise ValueError("parquet output needs pyarrow (pip install 'counterfault[parquet]')"
                              ) from None
 
+    # a given scheduler is reached before anything is written
+    client = _dask_connect(address, timeout) if address is not None else None
     store = _Store(Path(out), study) if out is not None else None
-    results: dict[int, dict[str, Any]] = store.open(resume) if store is not None else {}
-    resumed = len(results)
     gen: Iterator[list[dict[str, Any]]] | None = None
     try:
+        results: dict[int, dict[str, Any]] = store.open(resume) if store is not None else {}
+        resumed = len(results)
         todo = [i for i in range(runs) if i not in results]
         bs = batch_size or auto_batch_size(len(todo), workers)
         batches = [tuple(todo[j : j + bs]) for j in range(0, len(todo), bs)]
@@ -1004,7 +1063,7 @@ def run_study(
             progress(len(results), runs)
         if batches:
             if backend == "dask":
-                gen = _dask(study, batches, workers, address, connect_timeout)
+                gen, client = _dask(study, batches, workers, client), None
             elif workers == 1 or len(batches) == 1:
                 gen = _local(study, batches)
             else:
@@ -1019,6 +1078,8 @@ def run_study(
     finally:
         if gen is not None:
             gen.close()  # type: ignore[attr-defined]
+        if client is not None:  # connected, but nothing was left to compute
+            client.close()
         if store is not None:
             store.close()
     missing = [i for i in range(runs) if i not in results]
@@ -1048,7 +1109,7 @@ def _table(study: _Study, rows: list[dict[str, Any]]) -> pd.DataFrame:
     import pandas as pd
 
     cols = study.columns()[:-1]
-    dtypes = {"int": "int64", "float": "float64", "bool": "bool", "str": "object"}
+    dtypes = {"int": "int64", "float": "float64", "bool": "bool", "str": str}
     data = {c: pd.Series([r[c] for r in rows], dtype=dtypes[k]) for c, k in cols}
     return pd.DataFrame(data)
 
@@ -1072,7 +1133,7 @@ def load_study(out: str | os.PathLike[str]) -> tuple[dict[str, Any], pd.DataFram
     csv_path = p / _Store.RUNS
     rows = _read_csv(csv_path, columns, int(meta["runs"]), int(meta["seed"]))[0] if (
         csv_path.exists()) else {}
-    dtypes = {"int": "int64", "float": "float64", "bool": "bool", "str": "object"}
+    dtypes = {"int": "int64", "float": "float64", "bool": "bool", "str": str}
     ordered = [rows[i] for i in sorted(rows)]
     table = pd.DataFrame(
         {c: pd.Series([r[c] for r in ordered], dtype=dtypes[k]) for c, k in columns[:-1]}

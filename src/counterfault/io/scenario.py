@@ -269,6 +269,18 @@ class AnalysisSpec(_Model):
         return v
 
 
+class RobustnessSpec(_Model):
+    """Randomised-parameter studies: which parameters are drawn, what counts as success."""
+
+    parameters: list[str] | None = Field(
+        None, description="parameters drawn uniformly in nominal*(1 +- spread); default: the"
+        " physical motor parameters (counterfault.experiments.robustness.DRAWN)"
+    )
+    criteria: dict[str, Literal["winding_overheat", "housing_overheat", "angle_ripple"]] | None = (
+        Field(None, description="{fault set ('FEF3' or 'FEF4+FMF1'): event it must be necessary for}")
+    )
+
+
 class Scenario(_Model):
     name: str = "scenario"
     description: str = ""
@@ -288,6 +300,7 @@ class Scenario(_Model):
     interventions: list[InterventionSpec] = Field(default_factory=list)
     simulation: SimulationSpec = SimulationSpec()
     analysis: AnalysisSpec | None = None
+    robustness: RobustnessSpec | None = None
 
     # -- building runtime objects ---------------------------------------------------------
     def build_plant(self) -> Plant:
@@ -415,6 +428,19 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
             from counterfault.responsibility.worlds import removal_sets
 
             removal_sets(sc, plant)
+        if sc.robustness is not None:
+            from counterfault.experiments.robustness import resolve_criteria, resolve_parameters
+
+            if sc.robustness.parameters is not None:
+                try:
+                    resolve_parameters(sc)
+                except ValueError as exc:
+                    raise ScenarioError(f"robustness.parameters: {exc}") from None
+            if sc.robustness.criteria is not None:
+                try:
+                    resolve_criteria(sc)
+                except ValueError as exc:
+                    raise ScenarioError(f"robustness.criteria: {exc}") from None
     except ScenarioError as exc:
         raise ScenarioError(f"{source}: invalid scenario\n{exc}") from None
     except ValueError as exc:

@@ -133,3 +133,30 @@ def to_dot(g) -> str:
         lines.append(f'  "{a}" -> "{b}";')
     lines.append("}")
     return "\n".join(lines) + "\n"
+
+
+def robustness_figure(res, path: Path) -> Path:
+    """Distributions over the runs of a study: peak T_w of the factual world and the drop of
+    the peak under each removal, with the thresholds the verdicts use."""
+    plt = _plt()
+    t = res.table
+    drops = [c for c in t.columns if c.startswith("dTw_C[")]
+    n = 1 + len(drops)
+    fig, ax = plt.subplots(1, n, figsize=(4.2 * n, 3.6))
+    ax = np.atleast_1d(ax)
+    ax[0].hist(t["max_Tw_C[factual]"].dropna(), bins=20, color="#6fa8dc")
+    ax[0].axvline(90.0, color="red", ls="--", lw=1, label="T_w limit 90 degC")
+    ax[0].set_xlabel("factual peak T_w [degC]")
+    ax[0].set_ylabel("runs")
+    ax[0].legend(fontsize=8)
+    for a, c in zip(ax[1:], drops, strict=True):
+        a.hist(t[c].dropna(), bins=20, color="#93c47d")
+        a.axvline(5.0, color="orange", ls="--", lw=1, label="severity 5 K")
+        a.set_xlabel(f"peak T_w drop without {c[6:-1]} [K]")
+        a.legend(fontsize=8)
+    ok = int(t["success"].sum())
+    fig.suptitle(f"{res.scenario} ({res.mode}, +-{res.spread:.0%}): {ok}/{res.runs} runs succeed")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
