@@ -8,30 +8,50 @@ import pytest
 from counterfault.control.controller import PIController
 from counterfault.control.profiles import Constant, Sine
 from counterfault.scm.interventions import Fault, ReplaceMechanism, SetParameter, SetVariable, World
-from counterfault.sim.engine import Exogenous, SimOptions, simulate
 from counterfault.sim.codegen import KernelSpec, generate_source
+from counterfault.sim.engine import Exogenous, SimOptions, simulate
 
 
 def closed_loop(plant, worlds, seeds=(0,), duration=0.5, ref=None, record=1000.0):
     return simulate(
-        plant, worlds, controller=PIController(),
+        plant,
+        worlds,
+        controller=PIController(),
         exogenous=Exogenous(reference=ref or Sine(1.0, 1.0), load=Constant(0.05)),
-        options=SimOptions(duration=duration, record_rate=record), seeds=seeds,
+        options=SimOptions(duration=duration, record_rate=record),
+        seeds=seeds,
     )
 
 
 def same(res, a, b):
     return np.array_equal(res.records[a], res.records[b]) and all(
-        np.array_equal(v[a], v[b]) for v in res.final_state.values())
+        np.array_equal(v[a], v[b]) for v in res.final_state.values()
+    )
 
 
 def test_derived_graph_has_the_papers_edges(plant):
     g = plant.graph()
-    for a, b in [("u_el", "u_in"), ("u_in", "i_a"), ("i_a", "tau_m"), ("tau_m", "omega"),
-                 ("omega", "theta"), ("omega", "e_b"), ("e_b", "i_a"), ("i_a", "P_cu"),
-                 ("P_cu", "T_w"), ("T_w", "R_a"), ("R_a", "i_a"), ("omega", "P_h"),
-                 ("P_h", "T_h"), ("T_h", "T_w"), ("T_w", "T_h"), ("FEF3", "u_drop"),
-                 ("FEF4", "k_m"), ("k_m", "e_b"), ("k_m", "tau_m")]:
+    for a, b in [
+        ("u_el", "u_in"),
+        ("u_in", "i_a"),
+        ("i_a", "tau_m"),
+        ("tau_m", "omega"),
+        ("omega", "theta"),
+        ("omega", "e_b"),
+        ("e_b", "i_a"),
+        ("i_a", "P_cu"),
+        ("P_cu", "T_w"),
+        ("T_w", "R_a"),
+        ("R_a", "i_a"),
+        ("omega", "P_h"),
+        ("P_h", "T_h"),
+        ("T_h", "T_w"),
+        ("T_w", "T_h"),
+        ("FEF3", "u_drop"),
+        ("FEF4", "k_m"),
+        ("k_m", "e_b"),
+        ("k_m", "tau_m"),
+    ]:
         assert g.has_edge(a, b), (a, b)
     assert not g.has_edge("theta", "i_a")  # only through the gate and the drop
 
@@ -83,8 +103,10 @@ def test_inactive_or_zero_faults_give_bit_identical_trajectories(plant, nominal)
 
 def test_FEF3_changes_nothing_while_theta_stays_outside_its_sector(plant, nominal):
     hold = Constant(math.pi / 2)
-    worlds = [World("healthy", nominal, initial={"theta": math.pi / 2}),
-              World("fef3", nominal, faults=(Fault("FEF3", 2.0),), initial={"theta": math.pi / 2})]
+    worlds = [
+        World("healthy", nominal, initial={"theta": math.pi / 2}),
+        World("fef3", nominal, faults=(Fault("FEF3", 2.0),), initial={"theta": math.pi / 2}),
+    ]
     res = closed_loop(plant, worlds, ref=hold)
     assert same(res, 0, 1)
     # and it does act once the rotor enters the sector
@@ -115,8 +137,11 @@ def test_same_seed_same_bits_other_seed_other_noise(plant, nominal):
 
 
 def test_worlds_of_one_group_share_noise_and_other_groups_do_not(plant, nominal):
-    worlds = [World("a", nominal, group=0), World("b", nominal, group=0),
-              World("c", nominal, group=1)]
+    worlds = [
+        World("a", nominal, group=0),
+        World("b", nominal, group=0),
+        World("c", nominal, group=1),
+    ]
     res = closed_loop(plant, worlds, seeds=(1, 2))
     assert same(res, 0, 1) and not same(res, 0, 2)
 
@@ -128,7 +153,9 @@ def test_a_run_can_start_from_any_state_and_time(plant, nominal):
     # up to the controller's integrator (not carried over), so compare against physics only
     start = mid.final(0)
     cont = simulate(
-        plant, [World("w", nominal, initial=start)], controller=PIController(),
+        plant,
+        [World("w", nominal, initial=start)],
+        controller=PIController(),
         exogenous=Exogenous(reference=Sine(1.0, 1.0), load=Constant(0.05)),
         options=SimOptions(duration=0.5, t0=0.5, record_rate=1000.0),
     )

@@ -12,7 +12,6 @@ from counterfault.scm.interventions import Fault, SetVariable, World
 from counterfault.sim.codegen import KernelSpec, reference_rhs
 from counterfault.sim.engine import Exogenous, SimOptions, simulate
 
-
 T_AMB = 298.15
 
 
@@ -22,7 +21,9 @@ def rpm(omega: float) -> float:
 
 def open_loop(plant, world, volts=24.0, load=0.0, duration=0.5, dt=1e-4, record=None):
     return simulate(
-        plant, [world], controller=OpenLoop(Constant(volts)),
+        plant,
+        [world],
+        controller=OpenLoop(Constant(volts)),
         exogenous=Exogenous(load=Constant(load)),
         options=SimOptions(duration=duration, dt=dt, record_rate=record),
     )
@@ -85,8 +86,9 @@ def test_agrees_with_an_independent_scipy_solve_on_an_open_loop_run(plant, nomin
     rhs = reference_rhs(KernelSpec(plant))
     u = {"u_el": 12.0, "M_L": 0.08, "T_a": T_AMB}
     x0 = [0.0, 0.0, 0.0, T_AMB, T_AMB]
-    sol = solve_ivp(lambda t, x: rhs(x, params, {}, u), (0, 0.3), x0, method="Radau",
-                    rtol=1e-11, atol=1e-12)
+    sol = solve_ivp(
+        lambda t, x: rhs(x, params, {}, u), (0, 0.3), x0, method="Radau", rtol=1e-11, atol=1e-12
+    )
     f = res.final(0)
     ours = np.array([f[s] for s in plant.state_names])
     # tolerance: RK4's global error at dt = 1e-4 (the convergence test puts it near 1e-7
@@ -97,14 +99,16 @@ def test_agrees_with_an_independent_scipy_solve_on_an_open_loop_run(plant, nomin
 
 def test_energy_balance_over_an_open_loop_run(plant, nominal):
     p = nominal
-    res = open_loop(plant, World("w", p), volts=18.0, load=0.1, duration=0.2, dt=1e-5,
-                    record=100_000)
+    res = open_loop(
+        plant, World("w", p), volts=18.0, load=0.1, duration=0.2, dt=1e-5, record=100_000
+    )
     t = res.time
     i, w, tw = res.channel("i_a"), res.channel("omega"), res.channel("T_w")
     u = res.channel("u_el")
     R = p["R0"] * (1 + p["alpha_cu"] * (tw - p["T_ref"]))
     tau_f = (p["tau_C"] + p["tau_S"] * np.exp(-((w / p["omega_C"]) ** 2))) * np.tanh(
-        w / p["eps"]) + p["k_r"] * w
+        w / p["eps"]
+    ) + p["k_r"] * w
     integ = np.trapezoid
     e_in = integ(u * i, t)
     e_out = (
@@ -128,8 +132,12 @@ def test_thermal_steady_state_is_P_times_the_thermal_resistances(plant, nominal)
     tw = (T_AMB + a * rsum * (1 - p["alpha_cu"] * p["T_ref"])) / (1 - a * rsum * p["alpha_cu"])
     power = a * (1 + p["alpha_cu"] * (tw - p["T_ref"]))
     th = T_AMB + power * p["R_ha"]
-    world = World("hot", p, interventions=(SetVariable("i_a", current), SetVariable("omega", 0.0)),
-                  initial={"T_w": tw, "T_h": th, "i_a": current})
+    world = World(
+        "hot",
+        p,
+        interventions=(SetVariable("i_a", current), SetVariable("omega", 0.0)),
+        initial={"T_w": tw, "T_h": th, "i_a": current},
+    )
     f = open_loop(plant, world, volts=0.0, duration=10.0).final(0)
     assert tw - T_AMB == pytest.approx(power * rsum)
     assert abs(f["T_w"] - tw) < 1e-6 and abs(f["T_h"] - th) < 1e-6
@@ -143,6 +151,8 @@ def test_FEF4_weakens_both_back_emf_and_torque(plant, nominal):
     ratio = open_loop(plant, weak).final(0)["omega"] / open_loop(plant, healthy).final(0)["omega"]
     assert ratio == pytest.approx(1 / 0.95, rel=2e-3)
     # torque: the current needed for the same load rises by about k / (k - dk)
-    ratio_i = (open_loop(plant, weak, load=0.177).final(0)["i_a"]
-               / open_loop(plant, healthy, load=0.177).final(0)["i_a"])
+    ratio_i = (
+        open_loop(plant, weak, load=0.177).final(0)["i_a"]
+        / open_loop(plant, healthy, load=0.177).final(0)["i_a"]
+    )
     assert ratio_i == pytest.approx(1 / 0.95, rel=5e-3)

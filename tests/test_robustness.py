@@ -92,8 +92,9 @@ def test_per_run_results_do_not_depend_on_batching_or_workers(ripple, reference)
     nominal = ripple.nominal_parameters()
     for i in (0, 4):
         drawn = {p: float(t[f"param[{p}]"][i]) for p in DRAWN}
-        alone = explain(ripple, parameters={**nominal, **drawn}, seed=int(t["seed"][i]),
-                        record_rate=None)
+        alone = explain(
+            ripple, parameters={**nominal, **drawn}, seed=int(t["seed"][i]), record_rate=None
+        )
         for b in alone.branches:
             label = "+".join(b.removed) if b.removed else "factual"
             assert b.scores["max_Tw_C"] == t[f"max_Tw_C[{label}]"][i]
@@ -121,8 +122,9 @@ def test_mismatch_mode_uses_the_nominal_model_for_counterfactuals(ripple):
         assert t["max_Tw_C[FEF3]"][i] == nominal.branch("do(FEF3=0)").scores["max_Tw_C"]
         nominal_params = ripple.nominal_parameters()
         drawn = {p: float(t[f"param[{p}]"][i]) for p in DRAWN}
-        real = explain(ripple, parameters={**nominal_params, **drawn}, seed=int(t["seed"][i]),
-                       record_rate=None)
+        real = explain(
+            ripple, parameters={**nominal_params, **drawn}, seed=int(t["seed"][i]), record_rate=None
+        )
         assert t["max_Tw_C[factual]"][i] == real.factual.scores["max_Tw_C"]
 
 
@@ -156,8 +158,9 @@ class _Stop(Exception):
     pass
 
 
-def test_interrupted_study_resumes_without_recomputing_or_duplicating(ripple, reference,
-                                                                       tmp_path, monkeypatch):
+def test_interrupted_study_resumes_without_recomputing_or_duplicating(
+    ripple, reference, tmp_path, monkeypatch
+):
     out = tmp_path / "study"
 
     def stop_after_first_batch(done, total):
@@ -181,8 +184,9 @@ def test_interrupted_study_resumes_without_recomputing_or_duplicating(ripple, re
 
     monkeypatch.setattr(rb, "_run_batch", counting)
     calls = []
-    res = run_study(ripple, 6, out=out, resume=True, batch_size=2,
-                    progress=lambda d, n: calls.append((d, n)))
+    res = run_study(
+        ripple, 6, out=out, resume=True, batch_size=2, progress=lambda d, n: calls.append((d, n))
+    )
     assert sorted(computed) == [2, 3, 4, 5]
     assert res.resumed == 2 and calls[0] == (2, 6) and calls[-1] == (6, 6)
     _same(res.table, reference.table)
@@ -313,7 +317,7 @@ def test_bad_input_is_refused(ripple, kw, match):
 
 
 def test_scenario_without_criteria_is_refused(ripple):
-    other = ripple.model_copy(update={"name": "my-motor"})
+    other = ripple.model_copy(update={"name": "my-motor", "robustness": None})
     with pytest.raises(ValueError, match="has no success criteria"):
         run_study(other, 2)
     assert run_study(other, 1, criteria={"FEF3": "angle_ripple"}).runs == 1
@@ -329,14 +333,21 @@ def test_unreachable_scheduler_is_a_quick_clear_error(ripple, tmp_path):
     distributed = pytest.importorskip("distributed")
     t0 = time.perf_counter()
     with pytest.raises(ValueError, match="cannot reach the Dask scheduler"):
-        run_study(ripple, 2, backend="dask", address=f"tcp://127.0.0.1:{_free_port()}",
-                  connect_timeout=1.0, out=tmp_path / "never")
+        run_study(
+            ripple,
+            2,
+            backend="dask",
+            address=f"tcp://127.0.0.1:{_free_port()}",
+            connect_timeout=1.0,
+            out=tmp_path / "never",
+        )
     assert time.perf_counter() - t0 < 10
     assert not (tmp_path / "never").exists()  # refused before anything was written
     with distributed.LocalCluster(n_workers=0, dashboard_address=None) as empty:
         with pytest.raises(ValueError, match="has no worker"):
-            run_study(ripple, 2, backend="dask", address=empty.scheduler_address,
-                      connect_timeout=0.5)
+            run_study(
+                ripple, 2, backend="dask", address=empty.scheduler_address, connect_timeout=0.5
+            )
 
 
 # -- dask ----------------------------------------------------------------------------------------
@@ -353,8 +364,9 @@ def test_killed_dask_worker_loses_and_duplicates_nothing(tmp_path):
     kw = dict(criteria={"FEF3": "angle_ripple"}, batch_size=2)
     expected = run_study(sc, 8, **kw).table
     killed: list[int] = []
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
         scheduler = cluster.scheduler  # in this process: no second client needed
 
         def kill_a_busy_worker(done, total):
@@ -365,8 +377,15 @@ def test_killed_dask_worker_loses_and_duplicates_nothing(tmp_path):
                 os.kill(busy[0].pid, signal.SIGKILL)
                 killed.append(busy[0].pid)
 
-        res = run_study(sc, 8, backend="dask", address=cluster.scheduler_address,
-                        out=tmp_path / "k", progress=kill_a_busy_worker, **kw)
+        res = run_study(
+            sc,
+            8,
+            backend="dask",
+            address=cluster.scheduler_address,
+            out=tmp_path / "k",
+            progress=kill_a_busy_worker,
+            **kw,
+        )
     assert killed, "no worker was busy when the first batch came back"
     _same(res.table, expected)
     runs = pd.read_csv(tmp_path / "k" / "runs.csv")["run"]

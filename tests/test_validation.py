@@ -1,6 +1,5 @@
 """Bad input is refused with the field, the value and what is allowed (exit code 2 in the CLI)."""
 
-
 import pytest
 from typer.testing import CliRunner
 

@@ -46,7 +46,13 @@ def _user_errors():
 
 @contextmanager
 def _progress(label: str, enabled: bool = True):
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     if not enabled:
         yield None
@@ -113,9 +119,17 @@ def simulate(
             opts = replace(opts, allow_unstable=True)
         t0 = time.perf_counter()
         with _progress(f"simulating {sc.name}") as cb:
-            res = run(plant, [world], controller=sc.controller.build(), exogenous=sc.exogenous(),
-                      options=opts, sensors=sc.sensors.build(), seeds=(sc.seed,),
-                      nominal=sc.nominal_parameters(plant), progress=cb)
+            res = run(
+                plant,
+                [world],
+                controller=sc.controller.build(),
+                exogenous=sc.exogenous(),
+                options=opts,
+                sensors=sc.sensors.build(),
+                seeds=(sc.seed,),
+                nominal=sc.nominal_parameters(plant),
+                progress=cb,
+            )
         wall = time.perf_counter() - t0
     out_dir.mkdir(parents=True, exist_ok=True)
     df = res.frame(0)
@@ -128,8 +142,11 @@ def simulate(
     else:
         path = out_dir / "trajectory.csv"
         df.to_csv(path, index=False)
-    summary = res.summary(0) | {"scenario": sc.name, "wall_seconds": wall,
-                                "units": "SI; temperatures in the trajectory in K"}
+    summary = res.summary(0) | {
+        "scenario": sc.name,
+        "wall_seconds": wall,
+        "units": "SI; temperatures in the trajectory in K",
+    }
     (out_dir / "summary.json").write_text(_dumps(summary) + "\n")
     written = [path, out_dir / "summary.json"]
     if figure and res.records is not None:
@@ -157,8 +174,12 @@ def validate(
 
 @app.command()
 def graph(
-    out_file: Annotated[Path, typer.Option("--out", help="DOT file; a PNG is written beside it")] = Path("out/graph.dot"),
-    cut: Annotated[list[str] | None, typer.Option(help="variables under do(X := c): edges into them are cut")] = None,
+    out_file: Annotated[
+        Path, typer.Option("--out", help="DOT file; a PNG is written beside it")
+    ] = Path("out/graph.dot"),
+    cut: Annotated[
+        list[str] | None, typer.Option(help="variables under do(X := c): edges into them are cut")
+    ] = None,
     parameters: Annotated[bool, typer.Option(help="include parameters as nodes")] = False,
     edition: Annotated[str, typer.Option(help="datasheet edition: current or older")] = "current",
 ) -> None:
@@ -170,7 +191,9 @@ def graph(
         plant = dc_motor(edition)
         bad = [c for c in (cut or []) if c not in plant.variable_names]
         if bad:
-            raise ValueError(f"--cut: {bad} are not variables; variables: {list(plant.variable_names)}")
+            raise ValueError(
+                f"--cut: {bad} are not variables; variables: {list(plant.variable_names)}"
+            )
         g = plant.graph(cut=tuple(cut or ()), include_parameters=parameters)
     out_file.parent.mkdir(parents=True, exist_ok=True)
     out_file.write_text(to_dot(g))
@@ -179,7 +202,9 @@ def graph(
     out.print(f"  wrote {out_file}\n  wrote {png}")
 
 
-def _explain_and_report(sc, out_dir: Path | None, as_json: bool, dt: float | None) -> dict[str, Any]:
+def _explain_and_report(
+    sc, out_dir: Path | None, as_json: bool, dt: float | None
+) -> dict[str, Any]:
     from counterfault.report.figures import comparison_figure
     from counterfault.report.tables import rich_table, write_all
     from counterfault.responsibility.analysis import explain
@@ -195,7 +220,9 @@ def _explain_and_report(sc, out_dir: Path | None, as_json: bool, dt: float | Non
         written.append(comparison_figure(ex, d / "figure.png"))
     if not as_json:
         out.print(rich_table(ex))
-        out.print("[bold]verdicts[/] (T_w is not measured: thermal scores use the model's T_w, T_h)")
+        out.print(
+            "[bold]verdicts[/] (T_w is not measured: thermal scores use the model's T_w, T_h)"
+        )
         for v in ex.verdicts:
             colour = "green" if v.necessary else ("yellow" if v.contributes else "dim")
             out.print(f"  [{colour}]- {v.text}[/]", highlight=False)
@@ -207,16 +234,24 @@ def _explain_and_report(sc, out_dir: Path | None, as_json: bool, dt: float | Non
 
 @app.command()
 def explain(
-    scenario: Annotated[str, typer.Argument(help="scenario TOML file (with [analysis]) or built-in name")],
-    out_dir: Annotated[Path | None, typer.Option("--out", help="write CSV, JSON, Markdown and figure here")] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="print one JSON object on stdout")] = False,
+    scenario: Annotated[
+        str, typer.Argument(help="scenario TOML file (with [analysis]) or built-in name")
+    ],
+    out_dir: Annotated[
+        Path | None, typer.Option("--out", help="write CSV, JSON, Markdown and figure here")
+    ] = None,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="print one JSON object on stdout")
+    ] = False,
     dt: Annotated[float | None, typer.Option(help="override the RK4 step [s]")] = None,
 ) -> None:
     """Counterfactual fault removal: table of scores, events and verdicts per symptom."""
     with _user_errors():
         sc = _load(scenario)
         if sc.analysis is None:
-            raise ValueError(f"{scenario}: the scenario has no [analysis] section (which worlds to compare)")
+            raise ValueError(
+                f"{scenario}: the scenario has no [analysis] section (which worlds to compare)"
+            )
         result = _explain_and_report(sc, out_dir, as_json, dt)
     if as_json:
         print(_dumps(result))
@@ -232,7 +267,9 @@ class Experiment(str, Enum):
 def reproduce(
     experiment: Annotated[Experiment, typer.Argument(help="which experiment of the paper")],
     out_dir: Annotated[Path, typer.Option("--out", help="output folder")] = Path("out/reproduce"),
-    as_json: Annotated[bool, typer.Option("--json", help="print one JSON object on stdout")] = False,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="print one JSON object on stdout")
+    ] = False,
     dt: Annotated[float | None, typer.Option(help="override the RK4 step [s]")] = None,
 ) -> None:
     """Reproduce the paper's experiments (Tables 1-2, Figures 2-3) from the built-in scenarios."""
@@ -260,15 +297,29 @@ def robustness(
     scenario: Annotated[str, typer.Argument(help="scenario TOML file or built-in name")],
     runs: Annotated[int, typer.Option("--runs", help="number of randomised runs")] = 100,
     spread: Annotated[float, typer.Option(help="half-width of the uniform draw, in (0, 1)")] = 0.25,
-    mode: Annotated[Mode, typer.Option(help="perturbed: all worlds use the drawn motor; mismatch: "
-                                       "only the factual one, the counterfactuals use the model")] = Mode.perturbed,
+    mode: Annotated[
+        Mode,
+        typer.Option(
+            help="perturbed: all worlds use the drawn motor; mismatch: "
+            "only the factual one, the counterfactuals use the model"
+        ),
+    ] = Mode.perturbed,
     seed: Annotated[int | None, typer.Option(help="root seed (default: the scenario's)")] = None,
     workers: Annotated[int, typer.Option(help="worker processes")] = 1,
     backend: Annotated[Backend, typer.Option(help="processes (local) or dask")] = Backend.processes,
-    address: Annotated[str | None, typer.Option(help="Dask scheduler address (default: a LocalCluster)")] = None,
-    out_dir: Annotated[Path | None, typer.Option("--out", help="keep the per-run table here (appended as runs finish)")] = None,
-    resume: Annotated[bool, typer.Option(help="complete the study in --out without recomputing a run")] = False,
-    as_json: Annotated[bool, typer.Option("--json", help="print one JSON object on stdout")] = False,
+    address: Annotated[
+        str | None, typer.Option(help="Dask scheduler address (default: a LocalCluster)")
+    ] = None,
+    out_dir: Annotated[
+        Path | None,
+        typer.Option("--out", help="keep the per-run table here (appended as runs finish)"),
+    ] = None,
+    resume: Annotated[
+        bool, typer.Option(help="complete the study in --out without recomputing a run")
+    ] = False,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="print one JSON object on stdout")
+    ] = False,
     parquet: Annotated[bool, typer.Option(help="also write runs.parquet at the end")] = False,
 ) -> None:
     """Randomised-parameter robustness study: how often do the verdicts hold?"""
@@ -277,9 +328,20 @@ def robustness(
     with _user_errors():
         sc = _load(scenario)
         with _progress(f"{sc.name}: {runs} runs ({mode.value})") as cb:
-            res = run_study(sc, runs, spread=spread, mode=mode.value, seed=seed,
-                            workers=workers, backend=backend.value, address=address,
-                            out=out_dir, resume=resume, progress=cb, parquet=parquet)
+            res = run_study(
+                sc,
+                runs,
+                spread=spread,
+                mode=mode.value,
+                seed=seed,
+                workers=workers,
+                backend=backend.value,
+                address=address,
+                out=out_dir,
+                resume=resume,
+                progress=cb,
+                parquet=parquet,
+            )
     if as_json:
         print(_dumps(res.to_dict()))
         return

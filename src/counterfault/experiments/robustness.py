@@ -145,7 +145,7 @@ def resolve_criteria(
     if criteria is None:
         raise ValueError(
             f"scenario {scenario.name!r} has no success criteria: add a [robustness.criteria]"
-            " table {fault set = event}, e.g. FMF1 = \"winding_overheat\" (the built-in"
+            ' table {fault set = event}, e.g. FMF1 = "winding_overheat" (the built-in'
             " scenarios have one)"
         )
     pairs: list[tuple[Any, Any]] = []
@@ -390,8 +390,9 @@ class _Runner:
             return counterfactual_worlds(real, self.sets)
         init = _initial_state(self.plant, self.sc, real.parameters)
         real = replace(real, initial=init)
-        model = World("model:factual", self.model.parameters, real.faults, real.interventions,
-                      initial=init)
+        model = World(
+            "model:factual", self.model.parameters, real.faults, real.interventions, initial=init
+        )
         return [real, model] + [model.without(s) for s in self.sets]
 
     def batch(self, indices: Sequence[int]) -> list[dict[str, Any]]:
@@ -407,8 +408,9 @@ class _Runner:
         rows.update(self.simulate(ready))
         return [rows[i] for i in indices]
 
-    def simulate(self, ready: list[tuple[int, int, dict[str, float], list[World]]]
-                 ) -> dict[int, dict[str, Any]]:
+    def simulate(
+        self, ready: list[tuple[int, int, dict[str, float], list[World]]]
+    ) -> dict[int, dict[str, Any]]:
         from counterfault.sim.engine import simulate
 
         if not ready:
@@ -460,8 +462,9 @@ class _Runner:
             return "+".join(b.removed)
         return "model" if b.name == "model:factual" else "factual"
 
-    def row(self, i: int, seed: int, drawn: Mapping[str, float],
-            branches: Sequence[Branch]) -> dict[str, Any]:
+    def row(
+        self, i: int, seed: int, drawn: Mapping[str, float], branches: Sequence[Branch]
+    ) -> dict[str, Any]:
         by = {self._label(b): b for b in branches}
         fact = branches[0]
         ok: dict[str, bool] = {}
@@ -506,8 +509,11 @@ class _Runner:
 
     def reason(self, c: Criterion, fact: Branch, b: Branch) -> str:
         st = self.st
-        where = "the real motor (factual world)" if self.study.mode == "mismatch" else (
-            "the factual world")
+        where = (
+            "the real motor (factual world)"
+            if self.study.mode == "mismatch"
+            else ("the factual world")
+        )
         model = " (analyst's model)" if self.study.mode == "mismatch" else ""
         if c.event in ("winding_overheat", "housing_overheat"):
             wind = c.event == "winding_overheat"
@@ -515,18 +521,26 @@ class _Runner:
             lim = st.Tw_lim_C if wind else st.Th_lim_C
             if not fact.events[c.event]:
                 part = "" if wind else "'s housing"
-                return (f"{where}{part} did not overheat (peak {sym} {fact.scores[key]:.1f} degC"
-                        f" < {lim:g} degC)")
-            return (f"removing {c.label}{model} did not prevent {EVENT_WORDS[c.event]} (peak"
-                    f" {sym} {fact.scores[key]:.1f} -> {b.scores[key]:.1f} degC, limit {lim:g}"
-                    " degC)")
+                return (
+                    f"{where}{part} did not overheat (peak {sym} {fact.scores[key]:.1f} degC"
+                    f" < {lim:g} degC)"
+                )
+            return (
+                f"removing {c.label}{model} did not prevent {EVENT_WORDS[c.event]} (peak"
+                f" {sym} {fact.scores[key]:.1f} -> {b.scores[key]:.1f} degC, limit {lim:g}"
+                " degC)"
+            )
         fs, bs = fact.scores, b.scores
         if not fact.events[c.event]:
-            return (f"{where} shows no angle-synchronous ripple (R_theta {fs['R_theta']:.3g} rad"
-                    f" <= {st.R_theta_lim:g}, R_I {fs['R_I']:.3g} A <= {st.R_I_lim:g})")
-        return (f"removing {c.label}{model} did not prevent the angle-synchronous ripple (R_theta"
-                f" {fs['R_theta']:.3g} -> {bs['R_theta']:.3g} rad, limit {st.R_theta_lim:g};"
-                f" R_I {fs['R_I']:.3g} -> {bs['R_I']:.3g} A, limit {st.R_I_lim:g})")
+            return (
+                f"{where} shows no angle-synchronous ripple (R_theta {fs['R_theta']:.3g} rad"
+                f" <= {st.R_theta_lim:g}, R_I {fs['R_I']:.3g} A <= {st.R_I_lim:g})"
+            )
+        return (
+            f"removing {c.label}{model} did not prevent the angle-synchronous ripple (R_theta"
+            f" {fs['R_theta']:.3g} -> {bs['R_theta']:.3g} rad, limit {st.R_theta_lim:g};"
+            f" R_I {fs['R_I']:.3g} -> {bs['R_I']:.3g} A, limit {st.R_I_lim:g})"
+        )
 
 
 _RUNNERS: dict[str, _Runner] = {}
@@ -760,8 +774,9 @@ def _local(study: _Study, batches: list[tuple[int, ...]]) -> Iterator[list[dict[
         numba.set_num_threads(before)
 
 
-def _processes(study: _Study, batches: list[tuple[int, ...]], workers: int
-               ) -> Iterator[list[dict[str, Any]]]:
+def _processes(
+    study: _Study, batches: list[tuple[int, ...]], workers: int
+) -> Iterator[list[dict[str, Any]]]:
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
@@ -790,20 +805,21 @@ def _dask_connect(address: str, timeout: float) -> Any:
         client = Client(address, timeout=f"{timeout}s")
     except (OSError, TimeoutError, ValueError) as exc:
         raise ValueError(
-            f"address: cannot reach the Dask scheduler at {address!r} within {timeout:g} s"
-            f" ({exc})"
+            f"address: cannot reach the Dask scheduler at {address!r} within {timeout:g} s ({exc})"
         ) from None
     try:
         client.wait_for_workers(1, timeout=timeout)
     except (OSError, TimeoutError) as exc:
         client.close()
-        raise ValueError(f"address: the Dask scheduler at {address!r} has no worker ({exc})"
-                         ) from None
+        raise ValueError(
+            f"address: the Dask scheduler at {address!r} has no worker ({exc})"
+        ) from None
     return client
 
 
-def _dask(study: _Study, batches: list[tuple[int, ...]], workers: int, client: Any | None
-          ) -> Iterator[list[dict[str, Any]]]:
+def _dask(
+    study: _Study, batches: list[tuple[int, ...]], workers: int, client: Any | None
+) -> Iterator[list[dict[str, Any]]]:
     """Batches as Dask tasks; ``client`` (connected to a given scheduler) or a LocalCluster
     of ``workers`` single-threaded processes.  Tasks are pure and keyed by what they compute,
     so a task lost with its worker is simply computed again; the driver writes the rows."""
@@ -816,8 +832,9 @@ def _dask(study: _Study, batches: list[tuple[int, ...]], workers: int, client: A
     cluster = None
     try:
         if client is None:
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
+            cluster = LocalCluster(
+                n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+            )
             client = Client(cluster)
         tag = study.digest()[:16]
         futs = []
@@ -877,8 +894,10 @@ class StudyResult:
     @property
     def failed(self) -> list[FailedRun]:
         t = self.table[~self.table["success"]]
-        return [FailedRun(int(r), int(s), str(w))
-                for r, s, w in zip(t["run"], t["seed"], t["reason"], strict=True)]
+        return [
+            FailedRun(int(r), int(s), str(w))
+            for r, s, w in zip(t["run"], t["seed"], t["reason"], strict=True)
+        ]
 
     @property
     def errors(self) -> int:
@@ -886,8 +905,12 @@ class StudyResult:
 
     def criterion(self, c: Criterion) -> dict[str, Any]:
         k = int(self.table[f"success[{c.key}]"].sum())
-        return {**c.to_dict(), "succeeded": k, "success_rate": k / self.runs,
-                "ci95": list(wilson_interval(k, self.runs))}
+        return {
+            **c.to_dict(),
+            "succeeded": k,
+            "success_rate": k / self.runs,
+            "ci95": list(wilson_interval(k, self.runs)),
+        }
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -920,10 +943,14 @@ class StudyResult:
         for c in self.criteria:
             d = self.criterion(c)
             a, b = d["ci95"]
-            out.append(f"  {c.text}: {d['succeeded']}/{self.runs} = {d['success_rate']:.1%}"
-                       f" (95% CI {a:.1%} - {b:.1%})")
-        out.append(f"all criteria: {self.succeeded}/{self.runs} = {self.success_rate:.1%}"
-                   f" (95% CI {lo:.1%} - {hi:.1%})")
+            out.append(
+                f"  {c.text}: {d['succeeded']}/{self.runs} = {d['success_rate']:.1%}"
+                f" (95% CI {a:.1%} - {b:.1%})"
+            )
+        out.append(
+            f"all criteria: {self.succeeded}/{self.runs} = {self.success_rate:.1%}"
+            f" (95% CI {lo:.1%} - {hi:.1%})"
+        )
         failed = self.failed
         if failed:
             out.append(f"failed runs ({len(failed)}):")
@@ -1046,8 +1073,9 @@ def run_study(
         try:
             import pyarrow  # noqa: F401
         except ImportError:
-            raise ValueError("parquet output needs pyarrow (pip install 'counterfault[parquet]')"
-                             ) from None
+            raise ValueError(
+                "parquet output needs pyarrow (pip install 'counterfault[parquet]')"
+            ) from None
 
     # a given scheduler is reached before anything is written
     client = _dask_connect(address, timeout) if address is not None else None
@@ -1131,8 +1159,11 @@ def load_study(out: str | os.PathLike[str]) -> tuple[dict[str, Any], pd.DataFram
         raise ValueError(f"{meta_path}: not a counterfault robustness study")
     columns = [(str(c), str(k)) for c, k in meta["columns"]]
     csv_path = p / _Store.RUNS
-    rows = _read_csv(csv_path, columns, int(meta["runs"]), int(meta["seed"]))[0] if (
-        csv_path.exists()) else {}
+    rows = (
+        _read_csv(csv_path, columns, int(meta["runs"]), int(meta["seed"]))[0]
+        if (csv_path.exists())
+        else {}
+    )
     dtypes = {"int": "int64", "float": "float64", "bool": "bool", "str": str}
     ordered = [rows[i] for i in sorted(rows)]
     table = pd.DataFrame(

@@ -21,8 +21,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from counterfault.control.controller import OpenLoop, PIController
 from counterfault.control import profiles as pr
+from counterfault.control.controller import OpenLoop, PIController
 from counterfault.scm.interventions import (
     Fault,
     ReplaceMechanism,
@@ -82,7 +82,9 @@ class SineP(_Model):
     offset: float = 0.0
 
     def build(self, scale: float = 1.0, offset: float = 0.0) -> pr.Profile:
-        return pr.Sine(self.amplitude * scale, self.frequency, self.phase, self.offset * scale + offset)
+        return pr.Sine(
+            self.amplitude * scale, self.frequency, self.phase, self.offset * scale + offset
+        )
 
 
 class PiecewiseLinearP(_Model):
@@ -273,11 +275,14 @@ class RobustnessSpec(_Model):
     """Randomised-parameter studies: which parameters are drawn, what counts as success."""
 
     parameters: list[str] | None = Field(
-        None, description="parameters drawn uniformly in nominal*(1 +- spread); default: the"
-        " physical motor parameters (counterfault.experiments.robustness.DRAWN)"
+        None,
+        description="parameters drawn uniformly in nominal*(1 +- spread); default: the"
+        " physical motor parameters (counterfault.experiments.robustness.DRAWN)",
     )
     criteria: dict[str, Literal["winding_overheat", "housing_overheat", "angle_ripple"]] | None = (
-        Field(None, description="{fault set ('FEF3' or 'FEF4+FMF1'): event it must be necessary for}")
+        Field(
+            None, description="{fault set ('FEF3' or 'FEF4+FMF1'): event it must be necessary for}"
+        )
     )
 
 

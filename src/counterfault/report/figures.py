@@ -80,12 +80,23 @@ def comparison_figure(ex: Explanation, path: Path) -> Path:
             th = res.channel("theta_meas", 0)
             d = np.abs((th - st.diag_theta0 + np.pi) % (2 * np.pi) - np.pi)
             inside = d <= st.diag_delta
-            a.fill_between(t, 0, 1, where=inside, transform=a.get_xaxis_transform(),
-                           color="red", alpha=0.12, lw=0, label="diagnostic sector (factual)")
+            a.fill_between(
+                t,
+                0,
+                1,
+                where=inside,
+                transform=a.get_xaxis_transform(),
+                color="red",
+                alpha=0.12,
+                lw=0,
+                label="diagnostic sector (factual)",
+            )
         elif p == "i":
             a.set_ylabel("current (measured) [A]")
         else:
-            a.axhline(st.Tw_lim_C, color="red", ls="--", lw=1, label=f"T_w limit {st.Tw_lim_C:g} degC")
+            a.axhline(
+                st.Tw_lim_C, color="red", ls="--", lw=1, label=f"T_w limit {st.Tw_lim_C:g} degC"
+            )
             a.set_ylabel("winding temperature [degC]")
         a.grid(alpha=0.3)
         a.legend(loc="best", fontsize=8)
@@ -106,12 +117,24 @@ def graph_figure(g, path: Path) -> Path:
     for n, d in g.nodes(data=True):
         g.nodes[n]["layer"] = layer[d["kind"]]
     pos = nx.multipartite_layout(g, subset_key="layer", align="vertical")
-    colors = {"fault": "#e06666", "input": "#93c47d", "parameter": "#cccccc",
-              "algebraic": "#ffd966", "state": "#6fa8dc"}
+    colors = {
+        "fault": "#e06666",
+        "input": "#93c47d",
+        "parameter": "#cccccc",
+        "algebraic": "#ffd966",
+        "state": "#6fa8dc",
+    }
     fig, ax = plt.subplots(figsize=(12, 9))
     nx.draw_networkx(
-        g, pos, ax=ax, node_color=[colors[g.nodes[n]["kind"]] for n in g.nodes],
-        node_size=900, font_size=8, arrowsize=10, edge_color="#555555", width=0.8,
+        g,
+        pos,
+        ax=ax,
+        node_color=[colors[g.nodes[n]["kind"]] for n in g.nodes],
+        node_size=900,
+        font_size=8,
+        arrowsize=10,
+        edge_color="#555555",
+        width=0.8,
         connectionstyle="arc3,rad=0.08",
     )
     ax.set_axis_off()
@@ -124,8 +147,13 @@ def graph_figure(g, path: Path) -> Path:
 
 def to_dot(g) -> str:
     """The graph in Graphviz DOT (pydot is not a dependency; the format is this simple)."""
-    shapes = {"state": "box", "algebraic": "ellipse", "input": "diamond", "fault": "octagon",
-              "parameter": "plaintext"}
+    shapes = {
+        "state": "box",
+        "algebraic": "ellipse",
+        "input": "diamond",
+        "fault": "octagon",
+        "parameter": "plaintext",
+    }
     lines = [f'digraph "{g.graph.get("name", "plant")}" {{', "  rankdir=LR;"]
     for n, d in g.nodes(data=True):
         lines.append(f'  "{n}" [shape={shapes[d["kind"]]}, tooltip="{d.get("doc", "")}"];')

@@ -63,7 +63,8 @@ def _event_cells(ex: Explanation, b: Any) -> list[str]:
         out.append("yes" if b.events["angle_ripple"] else "no")
     if b.removed:
         prevented = [
-            k for k in ("winding_overheat", "angle_ripple")
+            k
+            for k in ("winding_overheat", "angle_ripple")
             if ex.factual.events[k] and not b.events[k]
         ]
         out.append(", ".join(p.replace("_", " ") for p in prevented) or "none")

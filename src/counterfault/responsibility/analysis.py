@@ -163,8 +163,13 @@ def explain(
     if counterfactual_parameters is None:
         worlds = counterfactual_worlds(factual, sets)
     else:
-        model = World("model:factual", counterfactual_parameters, factual.faults,
-                      factual.interventions, initial=factual.initial)
+        model = World(
+            "model:factual",
+            counterfactual_parameters,
+            factual.faults,
+            factual.interventions,
+            initial=factual.initial,
+        )
         worlds = [factual, model] + [model.without(s) for s in sets]
     st = settings_from(scenario)
     opts = scenario.options(
@@ -233,7 +238,9 @@ def compare(
     return Explanation(name, res.dt, st, tuple(branches), tuple(verdicts), res, symptoms)
 
 
-def _verdict(label: str, b: Branch, fact: Branch, base: Branch, ev: str, st: ScoreSettings) -> Verdict:
+def _verdict(
+    label: str, b: Branch, fact: Branch, base: Branch, ev: str, st: ScoreSettings
+) -> Verdict:
     words = EVENT_WORDS[ev]
     if ev == "angle_ripple":
         severity = fact.scores["J_angle"] - b.scores["J_angle"]
@@ -249,12 +256,16 @@ def _verdict(label: str, b: Branch, fact: Branch, base: Branch, ev: str, st: Sco
         sev_txt = f"peak {sym} {fact.scores[key]:.1f} -> {b.scores[key]:.1f} degC"
     necessary = fact.events[ev] and not b.events[ev]
     if b.negative_control:
-        same = "identical to the factual world bit for bit" if b.identical_to_factual else (
-            "NOT identical to the factual world: the comparison does not share its inputs"
+        same = (
+            "identical to the factual world bit for bit"
+            if b.identical_to_factual
+            else ("NOT identical to the factual world: the comparison does not share its inputs")
         )
         text = f"{label} is inactive in the factual world (negative control): {same}"
     elif not fact.events[ev]:
-        text = f"no {words} in the factual world: {label} has nothing to be necessary for ({sev_txt})"
+        text = (
+            f"no {words} in the factual world: {label} has nothing to be necessary for ({sev_txt})"
+        )
     elif necessary:
         text = f"{label} is necessary for {words}: removing it prevents the event ({sev_txt})"
     elif contributes:
@@ -262,5 +273,13 @@ def _verdict(label: str, b: Branch, fact: Branch, base: Branch, ev: str, st: Sco
         text = f"{label} adds {amount} of severity to {words} but is not necessary ({sev_txt})"
     else:
         text = f"{label} is neither necessary for nor adds severity to {words} ({sev_txt})"
-    return Verdict(label, b.removed, ev, necessary, float(severity), bool(contributes),
-                   b.negative_control, text)
+    return Verdict(
+        label,
+        b.removed,
+        ev,
+        necessary,
+        float(severity),
+        bool(contributes),
+        b.negative_control,
+        text,
+    )

@@ -125,9 +125,7 @@ class World:
         missing = [n for n in plant.parameter_names if n not in self.parameters]
         extra = [n for n in self.parameters if n not in plant.parameter_names]
         if missing or extra:
-            raise ValueError(
-                f"world {self.name!r}: parameters missing {missing} / unknown {extra}"
-            )
+            raise ValueError(f"world {self.name!r}: parameters missing {missing} / unknown {extra}")
         for n, v in self.parameters.items():
             plant.parameter(n).check(float(v))
         for f in self.faults:
@@ -174,7 +172,5 @@ class World:
                         )
             elif isinstance(iv, SetParameter):
                 if iv.parameter not in plant.parameter_names:
-                    raise ValueError(
-                        f"world {self.name!r}: unknown parameter {iv.parameter!r}"
-                    )
+                    raise ValueError(f"world {self.name!r}: unknown parameter {iv.parameter!r}")
                 plant.parameter(iv.parameter).check(float(iv.value))

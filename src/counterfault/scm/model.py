@@ -234,9 +234,7 @@ class Plant:
         out.update({a.name: a.expr for a in self.algebraics})
         return out
 
-    def algebraic_order(
-        self, replaced: Mapping[str, Expression] | None = None
-    ) -> tuple[str, ...]:
+    def algebraic_order(self, replaced: Mapping[str, Expression] | None = None) -> tuple[str, ...]:
         """Algebraic variables in an order where each comes after the algebraics it reads."""
         mech = self.mechanisms()
         if replaced:

@@ -44,7 +44,8 @@ class SensorConfig:
         unknown = [k for k in self.sigma if k not in {s.name for s in plant.sensors}]
         if unknown:
             raise ValueError(
-                f"sensors.sigma: unknown sensor(s) {unknown}; known: {[s.name for s in plant.sensors]}"
+                f"sensors.sigma: unknown sensor(s) {unknown};"
+                f" known: {[s.name for s in plant.sensors]}"
             )
         rows = []
         for s in plant.sensors:

@@ -20,7 +20,7 @@ import importlib.util
 import os
 import sys
 import textwrap
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -38,8 +38,8 @@ class Reduction:
 
     ``when`` is a sensor name or ``"control"`` (controller ticks).  ``expr`` and ``mask`` may
     read ``<sensor>_meas`` (the last measured value), state names (the true state), ``ref``
-    (reference angle), ``err`` (ref minus the controlled measurement), ``u_cmd`` (actuator command) and
-    symptom parameters (runtime scalars).  ``kind`` is ``sum`` or ``max``.
+    (reference angle), ``err`` (ref minus the controlled measurement), ``u_cmd`` (actuator
+    command) and symptom parameters (runtime scalars).  ``kind`` is ``sum`` or ``max``.
     """
 
     name: str
@@ -125,9 +125,20 @@ def _structure_key(spec: KernelSpec) -> tuple:
     p = spec.plant
     mech = tuple((k, v.source) for k, v in p.mechanisms().items())
     return (
-        KERNEL_FORMAT, p.name, p.parameter_names, p.input_names, p.fault_ids, p.actuator,
-        p.controlled, tuple(p.sensors), mech, spec.slots, spec.replacements,
-        tuple(sorted(spec.hold)), spec.reductions, spec.symptom_params,
+        KERNEL_FORMAT,
+        p.name,
+        p.parameter_names,
+        p.input_names,
+        p.fault_ids,
+        p.actuator,
+        p.controlled,
+        tuple(p.sensors),
+        mech,
+        spec.slots,
+        spec.replacements,
+        tuple(sorted(spec.hold)),
+        spec.reductions,
+        spec.symptom_params,
     )
 
 
@@ -178,7 +189,9 @@ class _Plan:
         # state-dependent algebraic; the others are constant over a step and are evaluated once.
         dep: set[str] = set()
         for a in self.order:
-            reads = set(self.mech[a].names) | (set(self.rep[a][1].names) if a in self.rep else set())
+            reads = set(self.mech[a].names) | (
+                set(self.rep[a][1].names) if a in self.rep else set()
+            )
             if reads & (states | dep):
                 dep.add(a)
         self.state_dependent = dep
@@ -215,7 +228,8 @@ class _Plan:
         code = self.mech[var].rename(names, COMPILED, self.reciprocals, self.used)
         if var in self.rep:
             i, new = self.rep[var]
-            code = f"({new.rename(names, COMPILED, self.reciprocals, self.used)}) if r_{i} else ({code})"
+            alt = new.rename(names, COMPILED, self.reciprocals, self.used)
+            code = f"({alt}) if r_{i} else ({code})"
         lines = [f"{target} = {code}"]
         if var in self.slot:
             j = self.slot[var]
@@ -242,7 +256,7 @@ def generate_source(spec: KernelSpec) -> str:
     for r in spec.reductions:
         if r.when != "control" and r.when not in snames:
             raise ValueError(f"reduction {r.name!r}: unknown sampling event {r.when!r}")
-    I = "    "
+    IND = "    "
     L: list[str] = []
     add = L.append
 
@@ -255,13 +269,19 @@ def generate_source(spec: KernelSpec) -> str:
     rk: list[str] = []
     for st, prev in (("1", None), ("2", ("dt2", "k1")), ("3", ("dt2", "k2")), ("4", ("dt", "k3"))):
         for n in p.state_names:
-            rk.append(f"s{st}_{n} = x_{n}" if prev is None else f"s{st}_{n} = x_{n} + {prev[0]} * {prev[1]}_{n}")
+            rk.append(
+                f"s{st}_{n} = x_{n}"
+                if prev is None
+                else f"s{st}_{n} = x_{n} + {prev[0]} * {prev[1]}_{n}"
+            )
         for a in plan.in_stages:
             rk += plan.assign(f"a_{a}", a, st)
         for s_ in p.states:
             rk += plan.assign(f"k{st}_{s_.name}", s_.name, st, deriv=True)
     for n in p.state_names:
-        rk.append(f"X[{sidx[n]}, w] = x_{n} + dt6 * (k1_{n} + 2.0 * k2_{n} + 2.0 * k3_{n} + k4_{n})")
+        rk.append(
+            f"X[{sidx[n]}, w] = x_{n} + dt6 * (k1_{n} + 2.0 * k2_{n} + 2.0 * k3_{n} + k4_{n})"
+        )
     for j, sl in enumerate(spec.slots):
         if sl.kind == "state":
             rk.append(f"X[{sidx[sl.target]}, w] = v_{j} if o_{j} else X[{sidx[sl.target]}, w]")
@@ -318,33 +338,33 @@ def generate_source(spec: KernelSpec) -> str:
     )
     add('@njit(cache=True, parallel=True, nogil=True, error_model="numpy")')
     add(f"def advance({args}, chunk):")
-    add(f"{I}W = X.shape[1]")
-    add(f"{I}nchunk = (W + chunk - 1) // chunk")
-    add(f"{I}for c in prange(nchunk):")
-    add(f"{I*2}_chunk({args}, c * chunk, min(W, c * chunk + chunk))")
+    add(f"{IND}W = X.shape[1]")
+    add(f"{IND}nchunk = (W + chunk - 1) // chunk")
+    add(f"{IND}for c in prange(nchunk):")
+    add(f"{IND * 2}_chunk({args}, c * chunk, min(W, c * chunk + chunk))")
     add("")
     add("")
     add('@njit(cache=True, nogil=True, error_model="numpy")')
     add(f"def _chunk({args}, wa, wb):")
-    add(f"{I}# unsigned world indices: numba then emits no negative-index wraparound, which")
-    add(f"{I}# would stop LLVM from vectorising the loops over worlds")
-    add(f"{I}uwa = uint64(wa)")
-    add(f"{I}uwb = uint64(wb)")
-    add(f"{I}RP = np.empty(({max(1, len(const_params))}, X.shape[1]))")
+    add(f"{IND}# unsigned world indices: numba then emits no negative-index wraparound, which")
+    add(f"{IND}# would stop LLVM from vectorising the loops over worlds")
+    add(f"{IND}uwa = uint64(wa)")
+    add(f"{IND}uwb = uint64(wb)")
+    add(f"{IND}RP = np.empty(({max(1, len(const_params))}, X.shape[1]))")
     if const_params:
-        add(f"{I}for w in range(uwa, uwb):")
+        add(f"{IND}for w in range(uwa, uwb):")
         for i, n in enumerate(const_params):
-            add(f"{I*2}RP[{i}, w] = 1.0 / P[{pidx[n]}, w]")
-    add(f"{I}Ts = DIV[{ctrl_col}] * dt")
-    add(f"{I}dt2 = 0.5 * dt")
-    add(f"{I}dt6 = dt / 6.0")
+            add(f"{IND * 2}RP[{i}, w] = 1.0 / P[{pidx[n]}, w]")
+    add(f"{IND}Ts = DIV[{ctrl_col}] * dt")
+    add(f"{IND}dt2 = 0.5 * dt")
+    add(f"{IND}dt6 = dt / 6.0")
     # event phase counters (blocks start at multiples of every divisor, so phase 0 = sample)
     for e in range(ns + 2):
-        add(f"{I}c{e} = 0")
-        add(f"{I}j{e} = 0")
-    add(f"{I}for kk in range(n):")
-    b = I * 2
-    bb = b + I * 2
+        add(f"{IND}c{e} = 0")
+        add(f"{IND}j{e} = 0")
+    add(f"{IND}for kk in range(n):")
+    b = IND * 2
+    bb = b + IND * 2
     add(f"{b}t = (k0 + kk) * dt")
     add(f"{b}jc = j{ctrl_col} - 1 if c{ctrl_col} != 0 else j{ctrl_col}")
     for n in exo_inputs:
@@ -353,7 +373,7 @@ def generate_source(spec: KernelSpec) -> str:
     def sensor_block(si: int) -> None:
         s_ = sensors[si]
         add(f"{b}if c{si} == 0:")
-        add(f"{b}{I}for w in range(uwa, uwb):")
+        add(f"{b}{IND}for w in range(uwa, uwb):")
         if s_.signal in sidx:
             v = f"X[{sidx[s_.signal]}, w]"
         elif s_.signal == p.actuator:
@@ -363,7 +383,7 @@ def generate_source(spec: KernelSpec) -> str:
         add(f"{bb}v = {v}")
         add(f"{bb}q = SENS[{si}, 1]")
         add(f"{bb}if q > 0.0:")
-        add(f"{bb}{I}v = SENS[{si}, 2] + q * math.floor((v - SENS[{si}, 2]) / q)")
+        add(f"{bb}{IND}v = SENS[{si}, 2] + q * math.floor((v - SENS[{si}, 2]) / q)")
         add(f"{bb}Y[{si}, w] = v + SENS[{si}, 0] * NZ[grp[w], {si}, j{si}]")
 
     # do(x := c) on a state acts before anything reads the state in this step
@@ -373,7 +393,7 @@ def generate_source(spec: KernelSpec) -> str:
         for j, sl in state_slots:
             r = sidx[sl.target]
             add(f"{bb}if t >= OT0[{j}, w] and t < OT1[{j}, w]:")
-            add(f"{bb}{I}X[{r}, w] = OV[{j}, w]")
+            add(f"{bb}{IND}X[{r}, w] = OV[{j}, w]")
 
     # state sensors, then the controller, then input sensors (which see the new command)
     for si, s_ in enumerate(sensors):
@@ -381,19 +401,19 @@ def generate_source(spec: KernelSpec) -> str:
             sensor_block(si)
     ci = snames.index(p.controlled)
     add(f"{b}if c{ctrl_col} == 0:")
-    add(f"{b}{I}jc = j{ctrl_col}")
-    add(f"{b}{I}umax = CP[4]")
-    add(f"{b}{I}for w in range(uwa, uwb):")
+    add(f"{b}{IND}jc = j{ctrl_col}")
+    add(f"{b}{IND}umax = CP[4]")
+    add(f"{b}{IND}for w in range(uwa, uwb):")
     add(f"{bb}if CP[5] > 0.5:")
-    add(f"{bb}{I}e = REF[0, jc] - Y[{ci}, w]")
-    add(f"{bb}{I}v = CP[0] * e + CI[w] + CP[2] * REF[2, jc] + CP[3] * REF[1, jc]")
-    add(f"{bb}{I}vs = min(max(v, -umax), umax)")
-    add(f"{bb}{I}# anti-windup by clamping: no integration while saturated and pushing further")
-    add(f"{bb}{I}if not ((v > umax and e > 0.0) or (v < -umax and e < 0.0)):")
-    add(f"{bb}{I*2}CI[w] = min(max(CI[w] + CP[1] * Ts * e, -umax), umax)")
-    add(f"{bb}{I}U[w] = vs")
+    add(f"{bb}{IND}e = REF[0, jc] - Y[{ci}, w]")
+    add(f"{bb}{IND}v = CP[0] * e + CI[w] + CP[2] * REF[2, jc] + CP[3] * REF[1, jc]")
+    add(f"{bb}{IND}vs = min(max(v, -umax), umax)")
+    add(f"{bb}{IND}# anti-windup by clamping: no integration while saturated and pushing further")
+    add(f"{bb}{IND}if not ((v > umax and e > 0.0) or (v < -umax and e < 0.0)):")
+    add(f"{bb}{IND * 2}CI[w] = min(max(CI[w] + CP[1] * Ts * e, -umax), umax)")
+    add(f"{bb}{IND}U[w] = vs")
     add(f"{bb}else:")
-    add(f"{bb}{I}U[w] = min(max(OL[jc], -umax), umax)")
+    add(f"{bb}{IND}U[w] = min(max(OL[jc], -umax), umax)")
     for si, s_ in enumerate(sensors):
         if s_.signal not in sidx:
             sensor_block(si)
@@ -411,7 +431,7 @@ def generate_source(spec: KernelSpec) -> str:
     for when, idxs in events.items():
         col = ctrl_col if when == "control" else snames.index(when)
         add(f"{b}if c{col} == 0:")
-        add(f"{b}{I}for w in range(uwa, uwb):")
+        add(f"{b}{IND}for w in range(uwa, uwb):")
         for ri in idxs:
             r = spec.reductions[ri]
             try:
@@ -427,14 +447,14 @@ def generate_source(spec: KernelSpec) -> str:
             )
             if mk:
                 add(f"{bb}if {mk}:")
-                add(f"{bb}{I}{upd}")
+                add(f"{bb}{IND}{upd}")
             else:
                 add(f"{bb}{upd}")
 
     # decimated recording
     add(f"{b}if DIV[{rec_col}] > 0 and c{rec_col} == 0:")
-    add(f"{b}{I}jr = rec_j0 + j{rec_col}")
-    add(f"{b}{I}for w in range(uwa, uwb):")
+    add(f"{b}{IND}jr = rec_j0 + j{rec_col}")
+    add(f"{b}{IND}for w in range(uwa, uwb):")
     col = 0
     for n in p.state_names:
         add(f"{bb}REC[w, {col}, jr] = X[{sidx[n]}, w]")
@@ -448,15 +468,15 @@ def generate_source(spec: KernelSpec) -> str:
     # advance the event counters
     for e in range(ns + 2):
         add(f"{b}if c{e} == 0:")
-        add(f"{b}{I}j{e} += 1")
+        add(f"{b}{IND}j{e} += 1")
         add(f"{b}c{e} += 1")
         add(f"{b}if c{e} >= DIV[{e}]:")
-        add(f"{b}{I}c{e} = 0")
+        add(f"{b}{IND}c{e} = 0")
 
     # the RK4 step, worlds innermost (the vectorised loop)
     add(f"{b}for w in range(uwa, uwb):")
     for line in world_body:
-        add(b + I + line)
+        add(b + IND + line)
     return "\n".join(L) + "\n"
 
 

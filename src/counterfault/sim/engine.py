@@ -299,7 +299,11 @@ def simulate(
 
     noms = dict(nominal) if nominal is not None else dict(worlds[0].parameters)
     CP = controller.gains(noms)
-    offsets = {plant.controlled: float(batch.X[plant.state_names.index(plant.sensor(plant.controlled).signal), 0])}
+    offsets = {
+        plant.controlled: float(
+            batch.X[plant.state_names.index(plant.sensor(plant.controlled).signal), 0]
+        )
+    }
     SENS = sensors.table(plant, offsets)
     SP = np.array([sp[k] for k in sp] or [0.0])
     DIV = np.array(divs + [ctrl_div, rec_div], dtype=np.int64)
@@ -336,9 +340,32 @@ def simulate(
         counts = [(n + d - 1) // d for d in divs]
         streams.block(counts, NZ)
         args = (
-            batch.X, batch.P, batch.FM, batch.FT0, batch.FT1, batch.OV, batch.OT0, batch.OT1,
-            batch.grp, EXO, np.ascontiguousarray(REF), OL, NZ, SENS, Y, U, CI, acc, REC, SP,
-            CP, DIV, k0, n, dt, rec_j,
+            batch.X,
+            batch.P,
+            batch.FM,
+            batch.FT0,
+            batch.FT1,
+            batch.OV,
+            batch.OT0,
+            batch.OT1,
+            batch.grp,
+            EXO,
+            np.ascontiguousarray(REF),
+            OL,
+            NZ,
+            SENS,
+            Y,
+            U,
+            CI,
+            acc,
+            REC,
+            SP,
+            CP,
+            DIV,
+            k0,
+            n,
+            dt,
+            rec_j,
         )
         if single:
             mod._chunk(*args, 0, W)
@@ -350,10 +377,9 @@ def simulate(
         if progress is not None:
             progress(done, n_total)
     rec_t = (k_start + rec_div * np.arange(n_rec)) * dt if rec_div else np.zeros(0)
-    # the exogenous inputs are shared by every world: recorded once, as the kernel saw them
-    shared = {name: profiles[name](rec_t) for name in exo_inputs}
-    tick = (np.round(rec_t / dt).astype(np.int64) // ctrl_div) * ctrl_div * dt
-    shared["ref"] = exo.reference(tick)
+    # the exogenous inputs are shared by every world: not stored per world, but evaluated
+    # on demand (BatchResult.shared) exactly as the kernel saw them
+    exo_channels = {name: profiles[name] for name in exo_inputs}
     sample_counts = {s.name: (n_total + d - 1) // d for s, d in zip(sens, divs, strict=True)}
     sample_counts["control"] = (n_total + ctrl_div - 1) // ctrl_div
     return BatchResult(
@@ -365,7 +391,9 @@ def simulate(
         channels=channels,
         time=rec_t,
         records=REC[:W_real] if rec_div else None,
-        shared=shared,
+        exogenous_channels=exo_channels,
+        reference=exo.reference,
+        control_divisor=ctrl_div,
         reductions={r.name: acc[i, :W_real].copy() for i, r in enumerate(reductions)},
         sample_counts=sample_counts,
         final_state={s: batch.X[i, :W_real].copy() for i, s in enumerate(plant.state_names)},

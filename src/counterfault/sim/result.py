@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cached_property
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -23,7 +24,8 @@ class BatchResult:
 
     ``records[w, c, j]`` is channel ``channels[c]`` of world ``w`` at ``time[j]`` (SI units:
     states, the actuator input, ``<sensor>_meas`` measurements as last sampled); ``shared``
-    holds the exogenous inputs and ``ref`` at the same times, once for all worlds;
+    gives the exogenous inputs and ``ref`` at the same times, once for all worlds (evaluated
+    from the profiles when first asked for, so a long run does not hold them);
     ``reductions[name][w]`` the streamed reductions; ``sample_counts`` how many samples each
     sensor (and the controller) took; ``final_state`` the state at the end, from which a new
     run can start.
@@ -37,12 +39,23 @@ class BatchResult:
     channels: tuple[str, ...]
     time: np.ndarray
     records: np.ndarray | None
-    shared: Mapping[str, np.ndarray]
+    exogenous_channels: Mapping[str, Any]
+    reference: Any
+    control_divisor: int
     reductions: Mapping[str, np.ndarray]
     sample_counts: Mapping[str, int]
     final_state: Mapping[str, np.ndarray]
     controller_state: Mapping[str, np.ndarray]
     stiffest_dt_max: float
+
+    @cached_property
+    def shared(self) -> dict[str, np.ndarray]:
+        """Exogenous inputs (held over each step) and the reference (held over each control
+        period) at the recording times."""
+        out = {name: prof(self.time) for name, prof in self.exogenous_channels.items()}
+        k = np.round(self.time / self.dt).astype(np.int64)
+        out["ref"] = self.reference((k // self.control_divisor) * self.control_divisor * self.dt)
+        return out
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -63,7 +76,9 @@ class BatchResult:
         if name in self.shared:
             return self.shared[name]
         if name not in self.channels:
-            raise KeyError(f"no channel {name!r}; channels: {list(self.channels) + list(self.shared)}")
+            raise KeyError(
+                f"no channel {name!r}; channels: {list(self.channels) + list(self.shared)}"
+            )
         return self.records[self.index(world), self.channels.index(name)]
 
     def frame(self, world: str | int = 0) -> pd.DataFrame:

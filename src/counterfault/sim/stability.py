@@ -67,7 +67,10 @@ def jacobian(
         xm = x.copy()
         xp[j] += h
         xm[j] -= h
-        jac[:, j] = (np.asarray(rhs(xp, params, faults, inputs)) - np.asarray(rhs(xm, params, faults, inputs))) / (2 * h)
+        jac[:, j] = (
+            np.asarray(rhs(xp, params, faults, inputs))
+            - np.asarray(rhs(xm, params, faults, inputs))
+        ) / (2 * h)
     return jac
 
 
@@ -94,8 +97,13 @@ _MODES: dict[tuple, StiffMode] = {}
 
 
 def _stiffest(plant, rhs, params, faults, inputs) -> StiffMode:
-    key = (plant.name, plant.state_names, tuple(sorted(params.items())),
-           tuple(sorted(faults.items())), tuple(sorted(inputs.items())))
+    key = (
+        plant.name,
+        plant.state_names,
+        tuple(sorted(params.items())),
+        tuple(sorted(faults.items())),
+        tuple(sorted(inputs.items())),
+    )
     if key not in _MODES:
         if len(_MODES) > 4096:
             _MODES.clear()
