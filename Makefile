@@ -29,7 +29,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/engine.py
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check src tests benchmarks
+	$(VENV)/bin/ruff check src tests benchmarks examples
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -8,8 +8,8 @@ import pytest
 from counterfault.control.controller import PIController
 from counterfault.control.profiles import Constant, Sine
 from counterfault.scm.interventions import Fault, ReplaceMechanism, SetParameter, SetVariable, World
-from counterfault.sim.codegen import KernelSpec, generate_source
-from counterfault.sim.engine import Exogenous, SimOptions, simulate
+from counterfault.sim.codegen import generate_source
+from counterfault.sim.engine import Exogenous, SimOptions, build_batch, simulate
 
 
 def closed_loop(plant, worlds, seeds=(0,), duration=0.5, ref=None, record=1000.0):
@@ -86,9 +86,20 @@ def test_replacing_a_mechanism_and_a_windowed_parameter_change_run_as_data(plant
     assert np.array_equal(res.records[0][:, early], res.records[2][:, early])
 
 
-def test_changing_a_fault_magnitude_does_not_change_the_kernel_source(plant):
-    # magnitudes are runtime data: the structure (and so the compiled code) is the same
-    assert generate_source(KernelSpec(plant)) == generate_source(KernelSpec(plant))
+def test_changing_a_fault_magnitude_or_window_does_not_change_the_compiled_kernel(plant, nominal):
+    # magnitudes and windows are runtime data: the batch structure, hence the code, is the same
+    exo, opts = Exogenous(), SimOptions(duration=0.01)
+    small = build_batch(plant, [World("a", nominal, faults=(Fault("FMF1", 1e-5),))], exo, opts)
+    big = build_batch(
+        plant, [World("a", nominal, faults=(Fault("FMF1", 5e-5, start=1.0, end=2.0),))], exo, opts
+    )
+    assert small.spec == big.spec
+    assert generate_source(small.spec) == generate_source(big.spec)
+    # a structural change (a replaced mechanism) does change it
+    other = build_batch(
+        plant, [World("a", nominal, interventions=(ReplaceMechanism("tau_f", "0.0"),))], exo, opts
+    )
+    assert generate_source(other.spec) != generate_source(small.spec)
 
 
 def test_inactive_or_zero_faults_give_bit_identical_trajectories(plant, nominal):

@@ -399,4 +399,5 @@ def simulate(
         final_state={s: batch.X[i, :W_real].copy() for i, s in enumerate(plant.state_names)},
         controller_state={"integrator": CI[:W_real].copy(), "command": U[:W_real].copy()},
         stiffest_dt_max=min(batch.stiffest) if batch.stiffest else math.nan,
+        closed_loop=not isinstance(controller, OpenLoop),
     )

@@ -47,6 +47,7 @@ class BatchResult:
     final_state: Mapping[str, np.ndarray]
     controller_state: Mapping[str, np.ndarray]
     stiffest_dt_max: float
+    closed_loop: bool = True
 
     @cached_property
     def shared(self) -> dict[str, np.ndarray]:
@@ -120,7 +121,7 @@ class BatchResult:
                 out["max_Th_C"] = peak("T_h") - ZERO_C
             if "i_a" in ch:
                 out["rms_current_A"] = float(np.sqrt(np.mean(self.channel("i_a", w) ** 2)))
-            if "theta_meas" in ch and "ref" in ch:
+            if self.closed_loop and "theta_meas" in ch:
                 e = self.channel("ref", w) - self.channel("theta_meas", w)
                 out["rmse_theta_meas_rad"] = float(np.sqrt(np.mean(e**2)))
         return out

@@ -133,6 +133,7 @@ def check_dt(
             f"dt = {dt:g} s is beyond the RK4 stability bound in world {world!r}: the"
             f" eigenvalue {mode.eigenvalue.real:.4g}{mode.eigenvalue.imag:+.4g}j 1/s"
             f" (mostly {mode.state}) needs dt <= {mode.dt_max:.4g} s.{hint}"
-            " Pass allow_unstable=True (CLI: --allow-unstable) to run anyway."
+            " To run anyway: allow_unstable=True (scenario: [simulation] allow_unstable = true;"
+            " counterfault simulate --allow-unstable)."
         )
     return mode
