@@ -113,9 +113,16 @@ def graph_figure(g, path: Path) -> Path:
     import networkx as nx
 
     plt = _plt()
-    layer = {"fault": 0, "input": 0, "parameter": 0, "algebraic": 1, "state": 2}
-    for n, d in g.nodes(data=True):
-        g.nodes[n]["layer"] = layer[d["kind"]]
+    # inputs and faults on the left, algebraics by depth of their algebraic parents, states
+    # on the right
+    kind = nx.get_node_attributes(g, "kind")
+    alg = g.subgraph([n for n in g if kind[n] == "algebraic"])
+    depth: dict[str, int] = {}
+    for n in nx.topological_sort(alg):
+        depth[n] = 1 + max((depth[p] for p in alg.predecessors(n)), default=0)
+    last = max(depth.values(), default=0) + 1
+    for n in g:
+        g.nodes[n]["layer"] = depth.get(n, last if kind[n] == "state" else 0)
     pos = nx.multipartite_layout(g, subset_key="layer", align="vertical")
     colors = {
         "fault": "#e06666",
@@ -124,7 +131,7 @@ def graph_figure(g, path: Path) -> Path:
         "algebraic": "#ffd966",
         "state": "#6fa8dc",
     }
-    fig, ax = plt.subplots(figsize=(12, 9))
+    fig, ax = plt.subplots(figsize=(14, 8))
     nx.draw_networkx(
         g,
         pos,
