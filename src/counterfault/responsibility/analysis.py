@@ -221,7 +221,6 @@ def compare(
         branches.append(
             Branch(world.name, removed, sc, ev, neg, _identical(res, ref, w) if neg else None)
         )
-    base = branches[ref]
     fact = branches[0]
     ev_names = ["winding_overheat"]
     if "housing" in symptoms:
@@ -234,12 +233,12 @@ def compare(
             continue
         label = "+".join(b.removed)
         for ev in ev_names:
-            verdicts.append(_verdict(label, b, fact, base, ev, st))
+            verdicts.append(_verdict(label, b, fact, ev, st))
     return Explanation(name, res.dt, st, tuple(branches), tuple(verdicts), res, symptoms)
 
 
 def _verdict(
-    label: str, b: Branch, fact: Branch, base: Branch, ev: str, st: ScoreSettings
+    label: str, b: Branch, fact: Branch, ev: str, st: ScoreSettings
 ) -> Verdict:
     words = EVENT_WORDS[ev]
     if ev == "angle_ripple":
