@@ -237,9 +237,7 @@ def compare(
     return Explanation(name, res.dt, st, tuple(branches), tuple(verdicts), res, symptoms)
 
 
-def _verdict(
-    label: str, b: Branch, fact: Branch, ev: str, st: ScoreSettings
-) -> Verdict:
+def _verdict(label: str, b: Branch, fact: Branch, ev: str, st: ScoreSettings) -> Verdict:
     words = EVENT_WORDS[ev]
     if ev == "angle_ripple":
         severity = fact.scores["J_angle"] - b.scores["J_angle"]
