@@ -360,7 +360,8 @@ def _single_thread() -> None:
 def _initial_state(plant: Plant, sc: Scenario, params: Mapping[str, float]) -> dict[str, float]:
     """The true initial state of the factual world (as the engine would derive it)."""
     exo = sc.exogenous()
-    u0 = {"T_a": float(exo.ambient(0.0)), "M_L": float(exo.load(0.0)), plant.actuator: 0.0}
+    u0 = {name: float(prof(0.0)) for name, prof in exo.profiles(plant).items()}
+    u0[plant.actuator] = 0.0
     init = {s: float(plant.initial[s](params, u0)) for s in plant.state_names}
     init.update({k: float(v) for k, v in sc.initial.items()})
     return init

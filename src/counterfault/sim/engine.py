@@ -30,11 +30,32 @@ ZERO_C = 273.15
 
 @dataclass(frozen=True)
 class Exogenous:
-    """Exogenous inputs shared by all worlds: reference angle [rad], load [N m], ambient [K]."""
+    """Exogenous inputs shared by all worlds.
+
+    ``reference`` is the controlled output's reference (for the motor: the angle [rad]);
+    ``inputs`` maps each plant input other than the actuator to its profile.  ``load`` [N m] and
+    ``ambient`` [K] are shorthands for the motor's ``M_L`` and ``T_a`` (``inputs`` wins).
+    """
 
     reference: Profile = Constant(0.0)
     load: Profile = Constant(0.0)
     ambient: Profile = Constant(25.0 + ZERO_C)
+    inputs: Mapping[str, Profile] = field(default_factory=dict)
+
+    def profiles(self, plant: Plant) -> dict[str, Profile]:
+        """Profile of every non-actuator input of ``plant``; a missing one is an error."""
+        given = {"M_L": self.load, "T_a": self.ambient, **dict(self.inputs)}
+        unknown = [k for k in self.inputs if k not in plant.input_names]
+        if unknown:
+            raise ValueError(f"exogenous inputs {unknown} are not inputs of {plant.name}")
+        out = {}
+        for name in plant.input_names:
+            if name == plant.actuator:
+                continue
+            if name not in given:
+                raise ValueError(f"no profile for input {name!r} of {plant.name}")
+            out[name] = given[name]
+        return out
 
 
 @dataclass(frozen=True)
@@ -157,11 +178,8 @@ def build_batch(
     OT1 = np.full((no, W), np.inf)
     grp = np.array([w.group for w in worlds], dtype=np.int64)
     t0 = options.t0
-    u0 = {
-        "T_a": float(exo.ambient(t0)),
-        "M_L": float(exo.load(t0)),
-        plant.actuator: 0.0,
-    }
+    u0 = {name: float(prof(t0)) for name, prof in exo.profiles(plant).items()}
+    u0[plant.actuator] = 0.0
     rhs = reference_rhs(spec)
     stiffest: list[float] = []
     for c, w in enumerate(worlds):
@@ -319,7 +337,7 @@ def simulate(
     CI = np.zeros(W)
     NZ = np.zeros((ngroups, len(sens), block // min(divs)))
     exo_inputs = [u for u in plant.input_names if u != plant.actuator]
-    profiles = {"M_L": exo.load, "T_a": exo.ambient}
+    profiles = exo.profiles(plant)
     mod = kernel(batch.spec)
     # one chunk: call it directly, without a thread pool whose idle threads would spin
     single = W <= chunk
