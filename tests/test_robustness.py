@@ -158,6 +158,17 @@ class _Stop(Exception):
     pass
 
 
+def test_a_header_cut_by_an_interruption_is_rewritten_on_resume(ripple, reference, tmp_path):
+    out = tmp_path / "study"
+    run_study(ripple, 6, out=out, batch_size=2)
+    header = (out / "runs.csv").read_text().splitlines()[0]
+    (out / "runs.csv").write_text(header[:25])  # killed while writing the header
+    res = run_study(ripple, 6, out=out, resume=True, batch_size=2)
+    assert res.resumed == 0
+    _same(res.table, reference.table)
+    assert sorted(pd.read_csv(out / "runs.csv")["run"]) == list(range(6))
+
+
 def test_interrupted_study_resumes_without_recomputing_or_duplicating(
     ripple, reference, tmp_path, monkeypatch
 ):

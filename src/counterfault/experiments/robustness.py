@@ -587,12 +587,13 @@ def _crc(fields: Sequence[str]) -> str:
 
 def _read_csv(
     path: Path, columns: Sequence[tuple[str, str]], runs: int, seed: int
-) -> tuple[dict[int, dict[str, Any]], int]:
+) -> tuple[dict[int, dict[str, Any]], int | None]:
     """Rows of a results file, checked; and the length to cut it to if its last line is
-    incomplete (0 if it is not).  A damaged or foreign file raises ``ValueError``."""
+    incomplete (None if it is not; 0 if even the header was cut).  A damaged or foreign file
+    raises ``ValueError``."""
     raw = path.read_bytes()
     damaged = f"out: {path} is damaged"
-    cut = 0
+    cut = None
     if raw and not raw.endswith(b"\n"):
         cut = raw.rfind(b"\n") + 1
         raw = raw[:cut]
@@ -690,11 +691,9 @@ class _Store:
             done = None
         self.fh = open(self.csv_path, "a", newline="", encoding="utf-8")  # noqa: SIM115
         self._lock()
-        if done is None:
-            if self.csv_path.stat().st_size == 0:
-                self._write_lines([self.names])
-            done = {}
-        return done
+        if self.csv_path.stat().st_size == 0:  # new, or even the header write was cut
+            self._write_lines([self.names])
+        return done if done is not None else {}
 
     def _lock(self) -> None:
         assert self.fh is not None
@@ -726,7 +725,7 @@ class _Store:
 
     def _read_rows(self) -> dict[int, dict[str, Any]]:
         rows, partial = _read_csv(self.csv_path, self.columns, self.study.runs, self.study.seed)
-        if partial:
+        if partial is not None:
             # the last write was cut (the study was interrupted): that run is computed again
             with open(self.csv_path, "r+b") as fh:
                 fh.truncate(partial)
