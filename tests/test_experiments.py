@@ -106,3 +106,32 @@ def test_explain_json_has_the_documented_shape(tmp_path):
     assert {"fault", "symptom", "necessary", "severity"} <= set(v)
     for f in ("branches.csv", "verdicts.csv", "result.json", "table.md", "figure.png"):
         assert (tmp_path / "overheating" / f).stat().st_size > 0
+
+
+def test_removal_set_modes_build_the_worlds_they_name():
+    from counterfault.responsibility.worlds import removal_sets
+
+    sc = load_scenario("angle-ripple")
+    plant = sc.build_plant()
+
+    def sets(mode, candidates=None):
+        an = sc.analysis.model_copy(update={"removals": mode, "candidates": candidates})
+        return removal_sets(sc.model_copy(update={"analysis": an}), plant)
+
+    assert sets("each_active") == [("FEF3",), ("FMF2",)]
+    assert sets("all_subsets") == [("FEF3",), ("FMF2",), ("FEF3", "FMF2")]
+    assert sets("each_candidate") == [(f,) for f in plant.fault_ids]
+    assert sets("each_candidate", ["FEF2", "FMF2"]) == [("FEF2",), ("FMF2",)]
+
+
+def test_each_candidate_reports_inactive_faults_as_identical_negative_controls():
+    sc = load_scenario("angle-ripple").model_copy(update={"duration": 3.0})
+    an = sc.analysis.model_copy(
+        update={"removals": "each_candidate", "candidates": ["FEF1", "FEF3"]}
+    )
+    ex = explain(sc.model_copy(update={"analysis": an}), record_rate=None)
+    fef1 = ex.branch("do(FEF1=0)")
+    assert fef1.negative_control and fef1.identical_to_factual
+    assert not ex.branch("do(FEF3=0)").negative_control
+    text = [v.text for v in ex.verdicts if v.fault == "FEF1"][0]
+    assert "negative control" in text and "bit for bit" in text
