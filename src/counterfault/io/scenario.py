@@ -427,8 +427,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
     try:
         plant = sc.build_plant()
         sc.factual_world(plant)
-        exo = sc.exogenous()
-        del exo
+        sc.exogenous().profiles(plant)  # every input has a valid profile
         if sc.analysis is not None:
             from counterfault.responsibility.worlds import removal_sets
 
