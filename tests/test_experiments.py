@@ -135,3 +135,13 @@ def test_each_candidate_reports_inactive_faults_as_identical_negative_controls()
     assert not ex.branch("do(FEF3=0)").negative_control
     text = [v.text for v in ex.verdicts if v.fault == "FEF1"][0]
     assert "negative control" in text and "bit for bit" in text
+
+
+def test_an_explanation_renders_itself(tmp_path):
+    sc = load_scenario("angle-ripple").model_copy(update={"duration": 3.0})
+    ex = explain(sc)
+    assert list(ex.to_frame()["world"]) == [b.name for b in ex.branches]
+    md = ex.to_markdown()
+    assert md.startswith("| world |") and "- no angle-synchronous ripple in the factual" in md
+    assert ex.figure(tmp_path / "f.png").stat().st_size > 10_000
+    assert ex.result.plot(tmp_path / "t.png").stat().st_size > 10_000

@@ -103,6 +103,27 @@ class Explanation:
                 return b
         raise KeyError(name)
 
+    # rendering (the report package does the work; imported only when asked)
+    def to_frame(self):
+        """One row per world with every score and event (a pandas DataFrame)."""
+        from counterfault.report.tables import frame
+
+        return frame(self)
+
+    def to_markdown(self) -> str:
+        """The paper-style table and the verdicts, as Markdown."""
+        from counterfault.report.tables import markdown
+
+        return markdown(self)
+
+    def figure(self, path):
+        """Factual against counterfactual trajectories (needs a run with record_rate)."""
+        from pathlib import Path
+
+        from counterfault.report.figures import comparison_figure
+
+        return comparison_figure(self, Path(path))
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "scenario": self.scenario,
@@ -261,7 +282,8 @@ def _verdict(label: str, b: Branch, fact: Branch, ev: str, st: ScoreSettings) ->
         text = f"{label} is inactive in the factual world (negative control): {same}"
     elif not fact.events[ev]:
         text = (
-            f"no {words} in the factual world: {label} has nothing to be necessary for ({sev_txt})"
+            f"no {words.removeprefix('the ')} in the factual world: {label} has nothing to be"
+            f" necessary for ({sev_txt})"
         )
     elif necessary:
         text = f"{label} is necessary for {words}: removing it prevents the event ({sev_txt})"

@@ -95,6 +95,14 @@ class BatchResult:
         data.update(self.shared)
         return pd.DataFrame(data)
 
+    def plot(self, path: Any, world: str | int = 0) -> Any:
+        """Angle, current, voltage and temperatures of one world, written to ``path``."""
+        from pathlib import Path
+
+        from counterfault.report.figures import trajectory_figure
+
+        return trajectory_figure(self, Path(path), world)
+
     def final(self, world: str | int = 0) -> dict[str, float]:
         w = self.index(world)
         return {k: float(v[w]) for k, v in self.final_state.items()}
