@@ -57,3 +57,8 @@ def test_quickstart_script_runs(capsys):
     runpy.run_path(str(EXAMPLES / "quickstart.py"), run_name="__main__")
     out = capsys.readouterr().out
     assert "FEF3 is necessary for the angle-synchronous ripple" in out
+
+
+def test_worlds_script_runs_and_the_held_winding_stays_at_350_K(capsys):
+    runpy.run_path(str(EXAMPLES / "worlds.py"), run_name="__main__")
+    assert "'held': 76.85" in capsys.readouterr().out
