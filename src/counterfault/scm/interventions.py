@@ -77,6 +77,11 @@ class SetParameter:
     def __post_init__(self) -> None:
         _check_window(f"set {self.parameter}", self.start, self.end)
 
+    @property
+    def permanent(self) -> bool:
+        """Active for the whole run: just another parameter value (no kernel slot)."""
+        return self.start == 0.0 and self.end == math.inf
+
 
 Intervention = SetVariable | ReplaceMechanism | SetParameter
 

@@ -130,6 +130,8 @@ def build_batch(
     if not worlds:
         raise ValueError("no worlds to simulate")
     names = [w.name for w in worlds]
+    if len(set(names)) != len(names):
+        raise ValueError(f"world names must be unique, got {names}")
     for w in worlds:
         w.validate(plant)
     slots: list[Slot] = []
@@ -142,7 +144,7 @@ def build_batch(
             if isinstance(iv, SetVariable):
                 s = Slot(iv.variable, kind_of[iv.variable])
             elif isinstance(iv, SetParameter):
-                if iv.start == 0.0 and iv.end == math.inf:
+                if iv.permanent:
                     continue  # a plain parameter value: folded into P, no slot
                 s = Slot(iv.parameter, "parameter")
             elif isinstance(iv, ReplaceMechanism):
@@ -181,15 +183,15 @@ def build_batch(
     u0 = {name: float(prof(t0)) for name, prof in exo.profiles(plant).items()}
     u0[plant.actuator] = 0.0
     rhs = reference_rhs(spec)
+    fidx = {f: i for i, f in enumerate(plant.fault_ids)}
     stiffest: list[float] = []
     for c, w in enumerate(worlds):
         params = dict(w.parameters)
         for iv in w.interventions:
-            if isinstance(iv, SetParameter) and iv.start == 0.0 and iv.end == math.inf:
+            if isinstance(iv, SetParameter) and iv.permanent:
                 params[iv.parameter] = float(iv.value)
         for i, n in enumerate(plant.parameter_names):
             P[i, c] = params[n]
-        fidx = {f: i for i, f in enumerate(plant.fault_ids)}
         for f in w.faults:
             FM[fidx[f.id], c] = f.magnitude
             FT0[fidx[f.id], c] = f.start
@@ -198,7 +200,7 @@ def build_batch(
             if isinstance(iv, SetVariable):
                 j = slots.index(Slot(iv.variable, kind_of[iv.variable]))
                 OV[j, c], OT0[j, c], OT1[j, c] = iv.value, iv.start, iv.end
-            elif isinstance(iv, SetParameter) and not (iv.start == 0.0 and iv.end == math.inf):
+            elif isinstance(iv, SetParameter) and not iv.permanent:
                 j = slots.index(Slot(iv.parameter, "parameter"))
                 OV[j, c], OT0[j, c], OT1[j, c] = iv.value, iv.start, iv.end
             elif isinstance(iv, ReplaceMechanism):
@@ -214,7 +216,7 @@ def build_batch(
             fm = {f.id: f.magnitude for f in w.faults}
             variants = [params]
             for iv in w.interventions:
-                if isinstance(iv, SetParameter) and not (iv.start == 0.0 and iv.end == math.inf):
+                if isinstance(iv, SetParameter) and not iv.permanent:
                     variants.append({**params, iv.parameter: float(iv.value)})
             for pv in variants:
                 try:
@@ -224,8 +226,6 @@ def build_batch(
                     if not options.allow_unstable:
                         raise
                     warnings.warn(str(exc), RuntimeWarning, stacklevel=3)
-    if len(set(names)) != len(names):
-        raise ValueError(f"world names must be unique, got {names}")
     return Batch(spec, X, P, FM, FT0, FT1, OV, OT0, OT1, grp, stiffest)
 
 
