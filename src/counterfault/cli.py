@@ -7,7 +7,6 @@ and what is allowed, and exits with code 2; no traceback.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from contextlib import contextmanager
@@ -81,12 +80,9 @@ def _load(scenario: str):
 
 
 def _dumps(obj: Any) -> str:
-    def default(o: Any) -> Any:
-        if hasattr(o, "item"):
-            return o.item()
-        raise TypeError(type(o))
+    from counterfault.report.tables import to_json
 
-    return json.dumps(obj, indent=2, default=default)
+    return to_json(obj)
 
 
 class Fmt(str, Enum):

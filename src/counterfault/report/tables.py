@@ -142,12 +142,17 @@ def write_all(ex: Explanation, out: Path) -> list[Path]:
     paths = [out / "branches.csv", out / "verdicts.csv", out / "result.json", out / "table.md"]
     frame(ex).to_csv(paths[0], index=False)
     pd.DataFrame([v.to_dict() for v in ex.verdicts]).to_csv(paths[1], index=False)
-    paths[2].write_text(json.dumps(ex.to_dict(), indent=2, default=_json_default) + "\n")
+    paths[2].write_text(to_json(ex.to_dict()) + "\n")
     paths[3].write_text(markdown(ex))
     return paths
 
 
-def _json_default(o: Any) -> Any:
-    if hasattr(o, "item"):
-        return o.item()
-    raise TypeError(type(o))
+def to_json(obj: Any) -> str:
+    """Indented JSON; numpy scalars become Python numbers."""
+
+    def default(o: Any) -> Any:
+        if hasattr(o, "item"):
+            return o.item()
+        raise TypeError(type(o))
+
+    return json.dumps(obj, indent=2, default=default)

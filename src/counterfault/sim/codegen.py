@@ -484,8 +484,9 @@ def generate_source(spec: KernelSpec) -> str:
 def reference_rhs(spec: KernelSpec) -> Callable[..., list[float]]:
     """A plain-Python right-hand side with libm functions, for the independent solver.
 
-    ``rhs(x, p, f, u, t)`` takes dicts (state, parameters, effective fault magnitudes, inputs)
-    and returns the derivatives in state order.  Slots and replacements are not supported here.
+    ``rhs(x, p, f, u)`` takes the state vector and dicts of parameters, effective fault
+    magnitudes and inputs, and returns the derivatives in state order.  Slots and
+    replacements are not supported here.
     """
     p = spec.plant
     names = {n: n for n in p.parameter_names + p.fault_ids + p.input_names + p.state_names}
