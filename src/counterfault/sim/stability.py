@@ -30,9 +30,9 @@ class StiffMode:
     state: str  # the state the mode is mostly made of
 
 
-def rk4_amplification(z: complex | np.ndarray) -> np.ndarray:
-    z = np.asarray(z)
-    return np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
+def rk4_amplification(z: complex) -> float:
+    """|R(z)|, R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24: classic RK4's stability function."""
+    return abs(1 + z + z * z / 2 + z**3 / 6 + z**4 / 24)
 
 
 def dt_limit(lam: complex) -> float:
@@ -44,8 +44,7 @@ def dt_limit(lam: complex) -> float:
     lo, hi = 0.0, 10.0 / abs(lam)
     for _ in range(60):  # plain complex arithmetic: ~1 us a step
         mid = 0.5 * (lo + hi)
-        z = lam * mid
-        if abs(1 + z + z * z / 2 + z**3 / 6 + z**4 / 24) <= 1.0 + 1e-12:
+        if rk4_amplification(lam * mid) <= 1.0 + 1e-12:
             lo = mid
         else:
             hi = mid

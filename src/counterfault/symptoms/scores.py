@@ -53,8 +53,6 @@ REDUCTIONS: tuple[Reduction, ...] = (
     Reduction("u_peak", "max", "abs(u_meas)", "u"),
 )
 
-SYMPTOM_PARAMS = ("diag_theta0", "diag_delta", "sat_level", "Tw_lim", "Th_lim")
-
 
 @dataclass(frozen=True)
 class ScoreSettings:
