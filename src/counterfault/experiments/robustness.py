@@ -57,10 +57,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from counterfault.io.scenario import Scenario
-from counterfault.responsibility.analysis import EVENT_WORDS, Branch, compare, settings_from
-from counterfault.responsibility.worlds import counterfactual_worlds, removal_sets
+from counterfault.responsibility.analysis import (
+    EVENT_WORDS,
+    Branch,
+    compare,
+    settings_from,
+    simulate_comparison,
+)
+from counterfault.responsibility.worlds import comparison_worlds, removal_sets
 from counterfault.scm.interventions import World
-from counterfault.symptoms.scores import REDUCTIONS, ScoreSettings
+from counterfault.symptoms.scores import ScoreSettings
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -357,16 +363,6 @@ def _single_thread() -> None:
     numba.set_num_threads(1)
 
 
-def _initial_state(plant: Plant, sc: Scenario, params: Mapping[str, float]) -> dict[str, float]:
-    """The true initial state of the factual world (as the engine would derive it)."""
-    exo = sc.exogenous()
-    u0 = {name: float(prof(0.0)) for name, prof in exo.profiles(plant).items()}
-    u0[plant.actuator] = 0.0
-    init = {s: float(plant.initial[s](params, u0)) for s in plant.state_names}
-    init.update({k: float(v) for k, v in sc.initial.items()})
-    return init
-
-
 class _Runner:
     """Builds, simulates and scores the runs of one study (cached per worker process)."""
 
@@ -386,15 +382,8 @@ class _Runner:
 
     # worlds of one run, with their plain names
     def worlds(self, drawn: Mapping[str, float]) -> list[World]:
-        real = self.sc.factual_world(self.plant, {**self.nominal, **drawn})
-        if self.study.mode == "perturbed":
-            return counterfactual_worlds(real, self.sets)
-        init = _initial_state(self.plant, self.sc, real.parameters)
-        real = replace(real, initial=init)
-        model = World(
-            "model:factual", self.model.parameters, real.faults, real.interventions, initial=init
-        )
-        return [real, model] + [model.without(s) for s in self.sets]
+        model = self.model.parameters if self.study.mode == "mismatch" else None
+        return comparison_worlds(self.sc, self.plant, self.sets, {**self.nominal, **drawn}, model)
 
     def batch(self, indices: Sequence[int]) -> list[dict[str, Any]]:
         rows: dict[int, dict[str, Any]] = {}
@@ -412,8 +401,6 @@ class _Runner:
     def simulate(
         self, ready: list[tuple[int, int, dict[str, float], list[World]]]
     ) -> dict[int, dict[str, Any]]:
-        from counterfault.sim.engine import simulate
-
         if not ready:
             return {}
         worlds: list[World] = []
@@ -423,17 +410,13 @@ class _Runner:
             worlds += [replace(w, name=f"run{i}/{w.name}", group=g) for w in ws]
         try:
             with _SIM_LOCK:
-                res = simulate(
+                res = simulate_comparison(
+                    self.sc,
                     self.plant,
                     worlds,
-                    controller=self.sc.controller.build(),
-                    exogenous=self.sc.exogenous(),
-                    options=self.sc.options(None),
-                    sensors=self.sc.sensors.build(),
-                    seeds=[seed for _, seed, _, _ in ready],
-                    reductions=REDUCTIONS,
-                    symptom_params=self.st.symptom_params(),
-                    nominal=self.nominal,
+                    self.sc.options(None),
+                    [seed for _, seed, _, _ in ready],
+                    self.st,
                 )
         except (ValueError, ArithmeticError) as exc:
             if len(ready) > 1:  # find the run(s) at fault; the others still count

@@ -12,16 +12,17 @@ threshold (5 K) or, for the angle ripple, lowers J_angle.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from counterfault.io.scenario import Scenario
-from counterfault.responsibility.worlds import counterfactual_worlds, removal_sets
+from counterfault.responsibility.worlds import comparison_worlds, removal_sets
 from counterfault.scm.interventions import World
-from counterfault.sim.engine import simulate
+from counterfault.scm.model import Plant
+from counterfault.sim.engine import SimOptions, simulate
 from counterfault.sim.result import BatchResult
 from counterfault.symptoms.scores import REDUCTIONS, ScoreSettings, events, scores
 
@@ -180,18 +181,7 @@ def explain(
         raise ValueError(f"scenario {scenario.name!r} has no [analysis] section")
     plant = scenario.build_plant()
     sets = removal_sets(scenario, plant)
-    factual = scenario.factual_world(plant, parameters)
-    if counterfactual_parameters is None:
-        worlds = counterfactual_worlds(factual, sets)
-    else:
-        model = World(
-            "model:factual",
-            counterfactual_parameters,
-            factual.faults,
-            factual.interventions,
-            initial=factual.initial,
-        )
-        worlds = [factual, model] + [model.without(s) for s in sets]
+    worlds = comparison_worlds(scenario, plant, sets, parameters, counterfactual_parameters)
     st = settings_from(scenario)
     opts = scenario.options(
         scenario.analysis.record_rate if record_rate == "analysis" else record_rate  # type: ignore[arg-type]
@@ -200,20 +190,35 @@ def explain(
         from dataclasses import replace
 
         opts = replace(opts, dt=dt)
-    res = simulate(
+    seeds = (scenario.seed if seed is None else seed,)
+    res = simulate_comparison(scenario, plant, worlds, opts, seeds, st, progress)
+    return compare(scenario.name, res, st, tuple(scenario.analysis.symptoms))
+
+
+def simulate_comparison(
+    scenario: Scenario,
+    plant: Plant,
+    worlds: list[World],
+    options: SimOptions,
+    seeds: Sequence[int],
+    settings: ScoreSettings,
+    progress: Callable[[int, int], None] | None = None,
+) -> BatchResult:
+    """Simulate comparison worlds together, with the scenario's controller, inputs, sensors
+    and the symptom reductions (the one place explain() and the robustness studies share)."""
+    return simulate(
         plant,
         worlds,
         controller=scenario.controller.build(),
         exogenous=scenario.exogenous(),
-        options=opts,
+        options=options,
         sensors=scenario.sensors.build(),
-        seeds=(scenario.seed if seed is None else seed,),
+        seeds=seeds,
         reductions=REDUCTIONS,
-        symptom_params=st.symptom_params(),
+        symptom_params=settings.symptom_params(),
         nominal=scenario.nominal_parameters(plant),
         progress=progress,
     )
-    return compare(scenario.name, res, st, tuple(scenario.analysis.symptoms))
 
 
 def _identical(res: BatchResult, a: int, b: int) -> bool:

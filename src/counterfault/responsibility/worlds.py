@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import replace
 from itertools import combinations
 from typing import TYPE_CHECKING
 
@@ -62,3 +64,30 @@ def removal_sets(scenario: Scenario, plant: Plant) -> list[tuple[str, ...]]:
 def counterfactual_worlds(factual: World, sets: list[tuple[str, ...]]) -> list[World]:
     """[factual, do(S_1 = 0), ...]: same parameters, initial state, group (noise) and inputs."""
     return [factual] + [factual.without(s) for s in sets]
+
+
+def comparison_worlds(
+    scenario: Scenario,
+    plant: Plant,
+    sets: list[tuple[str, ...]],
+    parameters: Mapping[str, float] | None = None,
+    model_parameters: Mapping[str, float] | None = None,
+) -> list[World]:
+    """The worlds of one comparison.
+
+    ``parameters`` are the factual (real) motor's, default the scenario's.  Without
+    ``model_parameters`` the removal worlds share them.  With them (a mismatch study) the
+    removal worlds are the analyst's model instead: ``[real, model:factual, do(S_1 = 0), ...]``,
+    the model started from the real motor's true initial state.
+    """
+    real = scenario.factual_world(plant, dict(parameters) if parameters is not None else None)
+    if model_parameters is None:
+        return counterfactual_worlds(real, sets)
+    exo = scenario.exogenous()
+    u0 = {name: float(prof(0.0)) for name, prof in exo.profiles(plant).items()}
+    u0[plant.actuator] = 0.0
+    init = {s: float(plant.initial[s](real.parameters, u0)) for s in plant.state_names}
+    init.update({k: float(v) for k, v in (real.initial or {}).items()})
+    real = replace(real, initial=init)
+    model = World("model:factual", model_parameters, real.faults, real.interventions, initial=init)
+    return [real, model] + [model.without(s) for s in sets]
