@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+from numba import njit
 
 from counterfault.sim.mathfn import fexp, ftanh
 
@@ -33,3 +34,30 @@ def test_nan_and_infinite_arguments_are_safe():
     # a diverging world must not make the table lookup read outside the table
     assert math.isnan(ftanh(math.nan)) and math.isnan(fexp(math.nan))
     assert ftanh(math.inf) == 1.0 and ftanh(-math.inf) == -1.0 and fexp(-math.inf) == 0.0
+
+
+def test_exp_is_accurate_up_to_the_overflow_threshold():
+    # 709.44 < x <= 709.78 needs 2^1024, which the power-of-two table does not hold
+    xs = np.linspace(709.0, 709.78, 2001)
+    worst = max(abs(fexp(x) - math.exp(x)) / math.exp(x) for x in xs)
+    assert worst <= 2 * ULP
+
+
+def test_tanh_keeps_the_sign_of_zero():
+    assert math.copysign(1.0, ftanh(0.0)) == 1.0
+    assert math.copysign(1.0, ftanh(-0.0)) == -1.0
+
+
+def test_fma_rounds_once():
+    from fractions import Fraction
+
+    from counterfault.sim.mathfn import fma
+
+    @njit
+    def f(a, b, c):
+        return fma(a, b, c)
+
+    a, b, c = 1.0 + 2.0**-30, 1.0 - 2.0**-30, -1.0
+    # a*b = 1 - 2^-60 exactly; rounded first it is 1.0 and a*b + c would be 0
+    assert f(a, b, c) == float(Fraction(a) * Fraction(b) + Fraction(c)) == -(2.0**-60)
+    assert a * b + c == 0.0

@@ -82,14 +82,20 @@ class Expression:
         functions: dict[str, str],
         reciprocals: dict[str, str] | None = None,
         used: set[str] | None = None,
+        fma: str | None = None,
     ) -> str:
         """Source with every symbol and function renamed; ``x**2`` and ``x**3`` expanded.
 
         ``reciprocals`` maps symbols to the names of their precomputed inverses: ``a / b``
-        with such a ``b`` becomes ``a * inv_b`` (and ``b`` is added to ``used``).
+        with such a ``b`` becomes ``a * inv_b`` (and ``b`` is added to ``used``).  With
+        ``fma`` (the name of a fused multiply-add function), ``a*b + c``, ``c + a*b``,
+        ``a*b - c`` and ``c - a*b`` become ``fma(a, b, c)``, ``fma(a, b, c)``,
+        ``fma(a, b, -c)`` and ``fma(-a, b, c)``: a fixed rewrite of the tree (the left product
+        wins where both operands are products), so the compiled arithmetic is decided here,
+        not by the compiler.
         """
         tree = parse(self.source)
-        tree = _Renamer(mapping, functions, reciprocals or {}, used).visit(tree)
+        tree = _Renamer(mapping, functions, reciprocals or {}, used, fma).visit(tree)
         ast.fix_missing_locations(tree)
         return ast.unparse(tree)
 
@@ -133,11 +139,13 @@ class _Renamer(ast.NodeTransformer):
         functions: dict[str, str],
         reciprocals: dict[str, str],
         used: set[str] | None,
+        fma: str | None = None,
     ) -> None:
         self.mapping = mapping
         self.functions = functions
         self.reciprocals = reciprocals
         self.used = used if used is not None else set()
+        self.fma = fma
 
     def visit_Call(self, node: ast.Call) -> ast.AST:
         node.args = [self.visit(a) for a in node.args]
@@ -173,4 +181,29 @@ class _Renamer(ast.NodeTransformer):
             for _ in range(int(node.right.value) - 1):
                 prod = ast.BinOp(left=prod, op=ast.Mult(), right=base)
             return prod
-        return self.generic_visit(node)
+        node = self.generic_visit(node)
+        if self.fma and isinstance(node, ast.BinOp) and isinstance(node.op, (ast.Add, ast.Sub)):
+            return self._contract(node)
+        return node
+
+    def _contract(self, node: ast.BinOp) -> ast.expr:
+        def is_prod(e: ast.expr) -> bool:
+            return isinstance(e, ast.BinOp) and isinstance(e.op, ast.Mult)
+
+        def call(a: ast.expr, b: ast.expr, c: ast.expr) -> ast.expr:
+            assert self.fma is not None
+            return ast.Call(func=ast.Name(id=self.fma, ctx=ast.Load()), args=[a, b, c], keywords=[])
+
+        def neg(e: ast.expr) -> ast.expr:
+            return ast.UnaryOp(op=ast.USub(), operand=e)
+
+        left, right = node.left, node.right
+        if is_prod(left):
+            assert isinstance(left, ast.BinOp)
+            c = right if isinstance(node.op, ast.Add) else neg(right)
+            return call(left.left, left.right, c)
+        if is_prod(right):
+            assert isinstance(right, ast.BinOp)
+            a = right.left if isinstance(node.op, ast.Add) else neg(right.left)
+            return call(a, right.right, left)
+        return node

@@ -9,6 +9,7 @@ The causal graph is derived from the declarations (:meth:`Plant.graph`), never d
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -183,35 +184,36 @@ class Plant:
         self.algebraic_order()  # raises on algebraic cycles
 
     # -- name tables -----------------------------------------------------------------------
-    @property
+    @functools.cached_property
     def parameter_names(self) -> tuple[str, ...]:
         return tuple(p.name for p in self.parameters)
 
-    @property
+    @functools.cached_property
     def input_names(self) -> tuple[str, ...]:
         return tuple(u.name for u in self.inputs)
 
-    @property
+    @functools.cached_property
     def state_names(self) -> tuple[str, ...]:
         return tuple(s.name for s in self.states)
 
-    @property
+    @functools.cached_property
     def algebraic_names(self) -> tuple[str, ...]:
         return tuple(a.name for a in self.algebraics)
 
-    @property
+    @functools.cached_property
     def variable_names(self) -> tuple[str, ...]:
         return self.state_names + self.algebraic_names
 
-    @property
+    @functools.cached_property
     def fault_ids(self) -> tuple[str, ...]:
         return tuple(f.id for f in self.faults)
 
+    @functools.cached_property
+    def _parameter_table(self) -> dict[str, Parameter]:
+        return {p.name: p for p in self.parameters}
+
     def parameter(self, name: str) -> Parameter:
-        for p in self.parameters:
-            if p.name == name:
-                return p
-        raise KeyError(name)
+        return self._parameter_table[name]
 
     def fault(self, fault_id: str) -> FaultDef:
         for f in self.faults:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,7 +22,15 @@ from counterfault.control.profiles import Constant, Profile
 from counterfault.scm.interventions import ReplaceMechanism, SetParameter, SetVariable, World
 from counterfault.scm.model import Plant
 from counterfault.sensors.measurement import NoiseStreams, SensorConfig
-from counterfault.sim.codegen import KernelSpec, Reduction, Replacement, Slot, kernel, reference_rhs
+from counterfault.sim.codegen import (
+    KernelSpec,
+    Reduction,
+    Replacement,
+    Slot,
+    kernel,
+    reference_rhs,
+    vector_lanes,
+)
 from counterfault.sim.result import BatchResult
 from counterfault.sim.stability import StabilityError, check_dt
 
@@ -229,8 +238,6 @@ def build_batch(
     return Batch(spec, X, P, FM, FT0, FT1, OV, OT0, OT1, grp, stiffest)
 
 
-#: SIMD lanes of the compiled world loop (4 doubles: LLVM prefers 256-bit vectors here).
-LANES = 4
 #: smallest chunk of worlds worth a thread of its own (see _layout)
 MIN_PARALLEL_CHUNK = 16
 
@@ -239,7 +246,8 @@ def _layout(n_worlds: int, max_chunk: int) -> tuple[int, int]:
     """(padded world count, chunk size): whole vectors only, parallel only where it pays.
 
     A batch of 6 worlds would otherwise run 4 in the vector loop and 2 in its slow scalar
-    remainder; padded to 8 it runs as two full vectors.  Padding worlds are copies of the last
+    remainder (with 4 lanes); padded to whole vectors (``vector_lanes()``) it runs as full
+    vectors only.  Padding worlds are copies of the last
     one; a world's bits do not depend on its lane, so they change nothing and are dropped from
     the result.  Chunks handed to different threads hold at least 16 worlds: with fewer, the
     threads write the same cache lines of the state arrays at every step (false sharing) and
@@ -249,12 +257,13 @@ def _layout(n_worlds: int, max_chunk: int) -> tuple[int, int]:
 
     if n_worlds <= 1:
         return n_worlds, max(1, max_chunk)
-    padded = -(-n_worlds // LANES) * LANES
+    lanes = vector_lanes()
+    padded = -(-n_worlds // lanes) * lanes
     threads = max(1, numba.get_num_threads())
     if padded < 2 * MIN_PARALLEL_CHUNK or threads == 1:
         return padded, max(padded, max_chunk)
     per_thread = -(-padded // threads)
-    chunk = max(MIN_PARALLEL_CHUNK, min(max_chunk, -(-per_thread // LANES) * LANES))
+    chunk = max(MIN_PARALLEL_CHUNK, min(max_chunk, -(-per_thread // lanes) * lanes))
     return padded, chunk
 
 
@@ -263,6 +272,16 @@ def _pad(batch: Batch, width: int) -> None:
         a = getattr(batch, name)
         extra = np.repeat(a[..., -1:], width - a.shape[-1], axis=-1)
         setattr(batch, name, np.ascontiguousarray(np.concatenate([a, extra], axis=-1)))
+
+
+def _check_distinct(written: Sequence[np.ndarray], read: Sequence[np.ndarray]) -> None:
+    """The kernel declares its array arguments ``noalias`` (mathfn.arrays_do_not_alias): none
+    that it writes may share memory with another argument."""
+    every = list(written) + list(read)
+    for a in written:
+        for b in every:
+            if a is not b and np.may_share_memory(a, b):
+                raise RuntimeError("kernel arguments overlap in memory (internal error)")
 
 
 def simulate(
@@ -310,9 +329,10 @@ def simulate(
     if k_start % lcm:
         raise ValueError(f"t0 = {options.t0!r} s must be a multiple of {lcm * dt:g} s")
     n_total = int(round(options.duration / dt))
-    # block length: ~block_seconds, a multiple of every divisor, noise buffer <= ~64 MB
+    # block length: ~block_seconds, a multiple of every divisor, noise buffer <= ~32 MB (two
+    # blocks' inputs are in memory at once when the next one is made ahead)
     per_step_noise = ngroups * len(sens) * 8
-    max_steps = max(lcm, int(64e6 / per_step_noise) // lcm * lcm)
+    max_steps = max(lcm, int(32e6 / per_step_noise) // lcm * lcm)
     block = max(lcm, min(max_steps, int(round(options.block_seconds / dt)) // lcm * lcm))
 
     noms = dict(nominal) if nominal is not None else dict(worlds[0].parameters)
@@ -335,16 +355,17 @@ def simulate(
     Y = np.zeros((len(sens), W))
     U = np.zeros(W)
     CI = np.zeros(W)
-    NZ = np.zeros((ngroups, len(sens), block // min(divs)))
+    nz_len = block // min(divs)
     exo_inputs = [u for u in plant.input_names if u != plant.actuator]
     profiles = exo.profiles(plant)
     mod = kernel(batch.spec)
     # one chunk: call it directly, without a thread pool whose idle threads would spin
     single = W <= chunk
     ol = controller.voltage if isinstance(controller, OpenLoop) else None
-    done = 0
-    rec_j = 0
-    while done < n_total:
+
+    def inputs(done: int) -> tuple[np.ndarray, ...]:
+        """The exogenous inputs of the block starting ``done`` steps in: they depend on time
+        and the noise streams only, never on the state, so they can be made ahead."""
         n = min(block, n_total - done)
         k0 = k_start + done
         t_steps = (k0 + np.arange(n)) * dt
@@ -353,47 +374,75 @@ def simulate(
             EXO[i] = profiles[name](t_steps)
         nt = (n + ctrl_div - 1) // ctrl_div
         t_ticks = (k0 + ctrl_div * np.arange(nt)) * dt
-        REF = np.stack(exo.reference.evaluate(t_ticks))
+        REF = np.ascontiguousarray(np.stack(exo.reference.evaluate(t_ticks)))
         OL = ol(t_ticks) if ol is not None else np.zeros(nt)
-        counts = [(n + d - 1) // d for d in divs]
-        streams.block(counts, NZ)
-        args = (
-            batch.X,
-            batch.P,
-            batch.FM,
-            batch.FT0,
-            batch.FT1,
-            batch.OV,
-            batch.OT0,
-            batch.OT1,
-            batch.grp,
-            EXO,
-            np.ascontiguousarray(REF),
-            OL,
-            NZ,
-            SENS,
-            Y,
-            U,
-            CI,
-            acc,
-            REC,
-            SP,
-            CP,
-            DIV,
-            k0,
-            n,
-            dt,
-            rec_j,
-        )
-        if single:
-            mod._chunk(*args, 0, W)
-        else:
-            mod.advance(*args, chunk)
-        done += n
-        if rec_div:
-            rec_j += (n + rec_div - 1) // rec_div
-        if progress is not None:
-            progress(done, n_total)
+        NZ = np.zeros((ngroups, len(sens), nz_len))
+        streams.block([(n + d - 1) // d for d in divs], NZ)
+        return EXO, REF, OL, NZ
+
+    # With more than one block, the next block's inputs (noise above all: ~10 ns a sample)
+    # are made on a helper thread while the kernel, which releases the GIL, runs this one.
+    # The streams are still drawn in block order, so the samples are the same either way.
+    # (the per-block inputs EXO, REF, OL, NZ are fresh arrays)
+    _check_distinct(
+        (batch.X, Y, U, CI, acc, REC),
+        (batch.P, batch.FM, batch.FT0, batch.FT1, batch.OV, batch.OT0, batch.OT1, batch.grp)
+        + (SENS, SP, CP, DIV),
+    )
+    ahead = ThreadPoolExecutor(1, "counterfault-inputs") if n_total > block else None
+    pending = ahead.submit(inputs, 0) if ahead is not None else None
+    done = 0
+    rec_j = 0
+    try:
+        while done < n_total:
+            n = min(block, n_total - done)
+            k0 = k_start + done
+            if ahead is not None and pending is not None:
+                EXO, REF, OL, NZ = pending.result()
+                nxt = done + n
+                pending = ahead.submit(inputs, nxt) if nxt < n_total else None
+            else:
+                EXO, REF, OL, NZ = inputs(done)
+            args = (
+                batch.X,
+                batch.P,
+                batch.FM,
+                batch.FT0,
+                batch.FT1,
+                batch.OV,
+                batch.OT0,
+                batch.OT1,
+                batch.grp,
+                EXO,
+                REF,
+                OL,
+                NZ,
+                SENS,
+                Y,
+                U,
+                CI,
+                acc,
+                REC,
+                SP,
+                CP,
+                DIV,
+                k0,
+                n,
+                dt,
+                rec_j,
+            )
+            if single:
+                mod._chunk(*args, 0, W)
+            else:
+                mod.advance(*args, chunk)
+            done += n
+            if rec_div:
+                rec_j += (n + rec_div - 1) // rec_div
+            if progress is not None:
+                progress(done, n_total)
+    finally:
+        if ahead is not None:
+            ahead.shutdown(cancel_futures=True)
     rec_t = (k_start + rec_div * np.arange(n_rec)) * dt if rec_div else np.zeros(0)
     # the exogenous inputs are shared by every world: not stored per world, but evaluated
     # on demand (BatchResult.shared) exactly as the kernel saw them

@@ -1,12 +1,17 @@
-"""Branch-free elementary functions that LLVM can vectorise.
+"""Branch-free elementary functions that LLVM can vectorise, and the kernel's intrinsics.
 
 The installed llvmlite ships no vector math library, so a loop that calls ``math.exp`` or
-``math.tanh`` is not vectorised.  These versions use only +, *, /, comparisons and selects:
-``exp`` by Cody-Waite range reduction x = n·ln2 + r (|r| <= ln2/2), a degree-13 Taylor
-polynomial for e^r (truncation < 4e-18, Estrin's scheme) and 2^n from a table of exact
-powers of two.  They are
-accurate to a few ulp (checked against libm in tests/test_mathfn.py) and, being plain IEEE
-arithmetic without fastmath, give the same bits in every SIMD lane.
+``math.tanh`` is not vectorised.  These versions use only +, *, fused multiply-add, /,
+comparisons and selects: ``exp`` by Cody-Waite range reduction x = n·ln2 + r (|r| <= ln2/2),
+a degree-13 Taylor polynomial for e^r (truncation < 4e-18, Estrin's scheme) and 2^n from a
+table of exact powers of two.  They are accurate to a few ulp (checked against libm in
+tests/test_mathfn.py).
+
+Fused multiply-adds are written out as :func:`fma` (LLVM's ``llvm.fma`` intrinsic: one
+rounding, in scalar and vector code alike) instead of being left to ``fastmath``: a contraction
+the compiler chooses may differ between the vectorised loop and its scalar remainder, and then a
+world's bits would depend on its SIMD lane.  An explicit ``fma`` is the same operation in every
+lane and on every machine (where the CPU has no FMA unit LLVM calls libm's exact ``fma``).
 """
 
 from __future__ import annotations
@@ -14,11 +19,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, uint64
+from llvmlite import ir
+from numba import njit, types, uint64
+from numba.extending import intrinsic
 
 _LN2_HI = 6.93147180369123816490e-01  # ln 2, high part (exact n*_LN2_HI for |n| < 2^20)
 _LN2_LO = 1.90821492927058770002e-10
 _INV_LN2 = 1.44269504088896338700e00
+_TWO_PI = 2.0 * math.pi
+_INV_TWO_PI = 1.0 / _TWO_PI
 
 
 #: 2**k for k = -1022..1023, indexed by k + 1022.  A table gather vectorises (AVX2/AVX-512
@@ -26,40 +35,128 @@ _INV_LN2 = 1.44269504088896338700e00
 _POW2 = np.array([2.0 ** (k - 1022) for k in range(2046)])
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _expm1_reduced(r: float) -> float:
-    """e^r - 1 for |r| <= ln2/2: Taylor to degree 13 (truncation < 4e-18), Estrin's scheme.
+@intrinsic
+def fma(typingctx, a, b, c):  # type: ignore[no-untyped-def]
+    """a*b + c with a single rounding (``llvm.fma.f64``); vectorises like any arithmetic."""
+    if not all(isinstance(t, (types.Float, types.Integer)) for t in (a, b, c)):
+        return None
+    sig = types.float64(types.float64, types.float64, types.float64)
 
-    Estrin rather than Horner: the same accuracy with a dependency chain of depth ~5 instead
-    of 13 multiply-adds (without fastmath LLVM does not fuse them, so Horner's chain is long).
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        d = ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
+        pairs = zip(args, signature.args, strict=True)
+        vals = [context.cast(builder, v, t, types.float64) for v, t in pairs]
+        return builder.call(fn, vals)
+
+    return sig, codegen
+
+
+@intrinsic
+def prefer_wide_vectors(typingctx):  # type: ignore[no-untyped-def]
+    """Let LLVM use 512-bit vectors in the function that calls this (a no-op without AVX-512).
+
+    LLVM tunes recent Intel CPUs to prefer 256-bit vectors (``prefer-256-bit``) for fear of
+    frequency drops; numba offers only a process-wide switch (``NUMBA_CPU_FEATURES``).  The
+    function attribute ``"prefer-vector-width"="512"`` is LLVM's per-function override, so only
+    the kernel changes.  The vector width changes no result: there is no fastmath, every lane
+    computes the same IEEE operations.
+    """
+    sig = types.none()
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        # llvmlite's FunctionAttributes only admits its list of keyword attributes; a string
+        # attribute is written out verbatim, so it is added to the underlying set directly.
+        set.add(builder.function.attributes, '"prefer-vector-width"="512"')
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def arrays_do_not_alias(typingctx):  # type: ignore[no-untyped-def]
+    """Mark the data pointer of every array argument of the calling function ``noalias``.
+
+    Numba cannot say that two array arguments never overlap, so before each vectorised loop
+    LLVM emits run-time overlap checks between every array row it writes and every row it
+    reads: about a thousand instructions on each entry of the motor's RK4 loop, i.e. at every
+    step of every chunk of worlds.  The kernel's caller (``engine.simulate``) passes distinct
+    arrays and checks that the ones the kernel writes share memory with no other argument, so
+    the promise holds and the checks go.  Numba passes an array as its struct's fields; the
+    data pointer is field 4 (meminfo, parent, nitems, itemsize, data, shape, strides), which is
+    what the argument names say.  Where they do not (another numba), nothing is marked and
+    the checks simply stay.
+    """
+    sig = types.none()
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        for a in builder.function.args:
+            if (
+                isinstance(a.type, ir.PointerType)
+                and a.name.startswith("arg.")
+                and a.name.endswith(".4")
+            ):
+                a.add_attribute("noalias")
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+def host_has_avx512() -> bool:
+    """Whether this CPU has AVX-512F (the kernel then uses 8-wide vectors of doubles)."""
+    import llvmlite.binding as llvm
+
+    return "+avx512f" in llvm.get_host_cpu_features().flatten().split(",")
+
+
+#: 1.5 * 2^52: (x + _SHIFT) - _SHIFT is x rounded to the nearest integer (|x| < 2^51), in two
+#: additions instead of floor() and two integer conversions on the critical path.
+_SHIFT = 6755399441055744.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _poly_reduced(r: float) -> float:
+    """P(r) with e^r = 1 + r P(r) for |r| <= ln2/2: Taylor to degree 13 (truncation < 4e-18).
+
+    Estrin's scheme: the same accuracy with a dependency chain of four multiply-adds instead of
+    thirteen (a single world's step is latency-bound: this sits on its critical path).
     """
     r2 = r * r
     r4 = r2 * r2
     r8 = r4 * r4
-    # coefficients c_k = 1/k!, k = 1..13, grouped in pairs
-    a01 = 1.0 + r * 0.5
-    a23 = 1.0 / 6.0 + r * (1.0 / 24.0)
-    a45 = 1.0 / 120.0 + r * (1.0 / 720.0)
-    a67 = 1.0 / 5040.0 + r * (1.0 / 40320.0)
-    a89 = 1.0 / 362880.0 + r * (1.0 / 3628800.0)
-    a1011 = 1.0 / 39916800.0 + r * (1.0 / 479001600.0)
+    # coefficients c_k = 1/(k+1)!, k = 0..12, grouped in pairs
+    a01 = fma(r, 0.5, 1.0)
+    a23 = fma(r, 1.0 / 24.0, 1.0 / 6.0)
+    a45 = fma(r, 1.0 / 720.0, 1.0 / 120.0)
+    a67 = fma(r, 1.0 / 40320.0, 1.0 / 5040.0)
+    a89 = fma(r, 1.0 / 3628800.0, 1.0 / 362880.0)
+    a1011 = fma(r, 1.0 / 479001600.0, 1.0 / 39916800.0)
     a12 = 1.0 / 6227020800.0
-    b0 = a01 + r2 * a23
-    b1 = a45 + r2 * a67
-    b2 = a89 + r2 * a1011
-    c0 = b0 + r4 * b1
-    c1 = b2 + r4 * a12
-    return r * (c0 + r8 * c1)
+    b0 = fma(r2, a23, a01)
+    b1 = fma(r2, a67, a45)
+    b2 = fma(r2, a1011, a89)
+    c0 = fma(r4, b1, b0)
+    c1 = fma(r4, a12, b2)
+    return fma(r8, c1, c0)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _table_index(n: float, lo: float, hi: float, offset: float) -> uint64:
+    """Index offset + n into _POW2, with n held in [lo, hi] (NaN -> lo) so that no argument,
+    however wild, reads outside the table; off the critical path (only the scale needs it)."""
+    nc = n if n > lo else lo
+    nc = nc if nc < hi else hi
+    return uint64(nc + offset)  # unsigned: no negative-index wraparound
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def fexp(x: float) -> float:
     """e^x; results below 2^-1022 (x < -708) flush to 0, +inf above 709.78, NaN stays NaN."""
-    xc = min(max(x, -708.0), 709.0)
-    xc = 0.0 if x != x else xc  # NaN must not reach the table index (it would read anywhere)
-    n = math.floor(xc * _INV_LN2 + 0.5)
-    r = (xc - n * _LN2_HI) - n * _LN2_LO
-    y = (_expm1_reduced(r) + 1.0) * _POW2[uint64(n + 1022.0)]  # unsigned: no wraparound
+    n = (fma(x, _INV_LN2, _SHIFT)) - _SHIFT
+    r = fma(-n, _LN2_LO, fma(-n, _LN2_HI, x))
+    s = _POW2[_table_index(n, -1022.0, 1023.0, 1022.0)]
+    y = fma(s * r, _poly_reduced(r), s)  # 2^n (1 + r P(r)); scaling by 2^n is exact
+    y = y + y if n > 1023.0 else y  # 709.44 < x <= 709.78: 2^1024 is not in the table
     y = 0.0 if x < -708.0 else y
     y = math.inf if x > 709.78 else y
     return x if x != x else y
@@ -69,16 +166,15 @@ def fexp(x: float) -> float:
 def ftanh(x: float) -> float:
     """tanh(x) = -expm1(-2|x|) / (2 + expm1(-2|x|)), with the sign of x; exact ±1 past 19.1."""
     a = min(abs(x), 20.0)
-    a = 0.0 if x != x else a  # NaN must not reach the table index
-    y = 2.0 * a
-    n = math.floor(y * _INV_LN2 + 0.5)
-    r = (y - n * _LN2_HI) - n * _LN2_LO
-    q = _expm1_reduced(-r)  # e^{-r} - 1
-    s = _POW2[uint64(1022.0 - n)]  # 2^{-n}, exact (0 <= n <= 58 here)
-    em1 = s * q + (s - 1.0)  # e^{-y} - 1 = 2^{-n} (e^{-r} - 1) + (2^{-n} - 1)
-    t = -em1 / (2.0 + em1)
+    y = a + a
+    n = fma(a, 2.0 * _INV_LN2, _SHIFT) - _SHIFT  # round(2a / ln2), 0 <= n <= 58
+    r = fma(-n, _LN2_LO, fma(-n, _LN2_HI, y))
+    s = _POW2[_table_index(-n, -58.0, 0.0, 1022.0)]  # 2^{-n}, exact
+    # e^{-y} - 1 = 2^{-n} (e^{-r} - 1) + (2^{-n} - 1), with e^{-r} - 1 = -r P(-r)
+    em1 = fma(s * -r, _poly_reduced(-r), s - 1.0)
+    t = abs(em1 / (2.0 + em1))  # em1 <= 0: this is -em1 / (2 + em1), and +0 at 0
     t = 1.0 if a >= 19.1 else t
-    t = t if x >= 0 else -t
+    t = math.copysign(t, x)
     return x if x != x else t
 
 
@@ -87,13 +183,14 @@ def fsign(x: float) -> float:
     return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def fwrap_pi(x: float) -> float:
-    """x wrapped into [-pi, pi)."""
-    return x - 2.0 * math.pi * math.floor((x + math.pi) / (2.0 * math.pi))
+    """x wrapped into [-pi, pi) (up to rounding at the ends); a multiplication by 1/(2 pi),
+    not a division: it runs twice per RK4 stage in the motor (two gates)."""
+    return x - _TWO_PI * np.floor((x + math.pi) * _INV_TWO_PI)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def fgate(theta: float, theta0: float, delta: float) -> float:
     """Angular gate of eq. 9: 1 if |wrap_pi(theta - theta0)| <= delta, else 0."""
     return 1.0 if abs(fwrap_pi(theta - theta0)) <= delta else 0.0
@@ -134,7 +231,7 @@ COMPILED = {
 
 
 def _py_wrap_pi(x: float) -> float:
-    return x - 2.0 * math.pi * math.floor((x + math.pi) / (2.0 * math.pi))
+    return x - _TWO_PI * math.floor((x + math.pi) * _INV_TWO_PI)
 
 
 #: libm-based versions, used by the independent reference solver (scipy) and the dt check.

@@ -1,0 +1,47 @@
+"""The kernel generator's rewrites of mechanism expressions (decided here, not by LLVM)."""
+
+import numpy as np
+import pytest
+
+from counterfault.scm.expr import Expression
+from counterfault.sim.engine import _check_distinct
+
+
+def _contract(src: str, reciprocals: dict[str, str] | None = None) -> str:
+    e = Expression(src)
+    return e.rename({n: n for n in e.names}, {"exp": "fexp"}, reciprocals, set(), fma="fma")
+
+
+@pytest.mark.parametrize(
+    ("src", "out"),
+    [
+        ("a * b + c", "fma(a, b, c)"),
+        ("c + a * b", "fma(a, b, c)"),
+        ("a * b - c", "fma(a, b, -c)"),
+        ("c - a * b", "fma(-a, b, c)"),
+        ("a * b + c * d", "fma(a, b, c * d)"),  # the left product wins
+        ("x + y", "x + y"),
+        ("(a + b * c) * d + e", "fma(fma(b, c, a), d, e)"),
+        ("u - r * i - e", "fma(-r, i, u) - e"),
+        ("x ** 2 + y", "fma(x, x, y)"),
+    ],
+)
+def test_products_and_sums_become_fused_multiply_adds(src, out):
+    assert _contract(src) == out
+
+
+def test_contraction_sees_the_reciprocal_rewrite():
+    # (v - r*i) / L  ->  (v - r*i) * inv_L: a product, but of a difference (nothing to fuse)
+    assert _contract("(v - r * i) / L + k", {"L": "inv_L"}) == "fma(fma(-r, i, v), inv_L, k)"
+
+
+def test_without_fma_the_expression_is_left_as_written():
+    e = Expression("a * b + c")
+    assert e.rename({n: n for n in e.names}, {}) == "a * b + c"
+
+
+def test_arrays_the_kernel_writes_must_not_overlap_its_other_arguments():
+    x = np.zeros((5, 8))
+    _check_distinct([x], [np.zeros(3)])
+    with pytest.raises(RuntimeError, match="overlap"):
+        _check_distinct([x], [x[1]])
