@@ -172,3 +172,29 @@ def test_a_run_can_start_from_any_state_and_time(plant, nominal):
     )
     assert cont.time[0] == pytest.approx(0.5)
     assert cont.final(0)["theta"] == pytest.approx(full.final(0)["theta"], abs=0.05)
+
+
+def test_the_saturated_tanh_variant_changes_no_bit(plant, nominal):
+    # Sine(1 rad, 1 Hz): |omega| sweeps through 0 (tanh(omega/eps) not saturated, the full
+    # step runs) and up to ~6 rad/s (saturated); worlds of the batch differ in eps, so in some
+    # chunks some lanes saturate while others do not.
+    worlds = [
+        World(f"eps{i}", dict(nominal, eps=nominal["eps"] * (1 + 3 * i))) for i in range(5)
+    ] + [World("fmf2", nominal, faults=(Fault("FMF2", 0.002),))]
+
+    def run(sat):
+        return simulate(
+            plant,
+            worlds,
+            controller=PIController(),
+            exogenous=Exogenous(reference=Sine(1.0, 1.0), load=Constant(0.05)),
+            options=SimOptions(duration=1.0, record_rate=1000.0, saturated_variant=sat),
+        )
+
+    fast, full = run(True), run(False)
+    assert np.array_equal(fast.records, full.records)
+    for name in plant.state_names:
+        assert np.array_equal(fast.final_state[name], full.final_state[name])
+    # and the run did visit both regimes
+    omega = full.records[:, full.channels.index("omega")]
+    assert (np.abs(omega) < 19.1 * nominal["eps"]).any() and (np.abs(omega) > 2.0).any()

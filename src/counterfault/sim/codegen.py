@@ -30,7 +30,10 @@ from counterfault.scm.expr import Expression
 from counterfault.scm.model import Plant
 from counterfault.sim.mathfn import COMPILED, REFERENCE, host_has_avx512
 
-KERNEL_FORMAT = 6  # bump when the generated layout (or mathfn, inlined into it) changes
+KERNEL_FORMAT = 7  # bump when the generated layout changes (mathfn changes are hashed in)
+
+#: Steps that use the full RK4 body after the saturated variant missed (see generate_source).
+SAT_BACKOFF = 64
 
 
 @functools.cache
@@ -93,6 +96,8 @@ class KernelSpec:
     hold: frozenset[str] = frozenset()
     reductions: tuple[Reduction, ...] = ()
     symptom_params: tuple[str, ...] = ()
+    #: generate the saturated-tanh variant of the step (speed only: the bits are the same)
+    saturated_variant: bool = True
 
     @property
     def record_channels(self) -> tuple[str, ...]:
@@ -150,6 +155,7 @@ def _structure_key(spec: KernelSpec) -> tuple:
         tuple(sorted(spec.hold)),
         spec.reductions,
         spec.symptom_params,
+        spec.saturated_variant,
     )
 
 
@@ -243,12 +249,19 @@ class _Plan:
         m.update({n: f"a_{n}" for n in p.algebraic_names})
         return m
 
-    def assign(self, target: str, var: str, stage: str, deriv: bool = False) -> list[str]:
+    def assign(
+        self,
+        target: str,
+        var: str,
+        stage: str,
+        deriv: bool = False,
+        functions: dict[str, str] = COMPILED,
+    ) -> list[str]:
         names = self.names(stage)
-        code = self.mech[var].rename(names, COMPILED, self.reciprocals, self.used, fma="fma")
+        code = self.mech[var].rename(names, functions, self.reciprocals, self.used, fma="fma")
         if var in self.rep:
             i, new = self.rep[var]
-            alt = new.rename(names, COMPILED, self.reciprocals, self.used, fma="fma")
+            alt = new.rename(names, functions, self.reciprocals, self.used, fma="fma")
             code = f"({alt}) if r_{i} else ({code})"
         lines = [f"{target} = {code}"]
         if var in self.slot:
@@ -286,30 +299,49 @@ def generate_source(spec: KernelSpec) -> str:
         body.append(f"s0_{n} = x_{n}")
     for a in plan.prologue:
         body += plan.assign(f"a_{a}", a, "0")
-    rk: list[str] = []
-    for st, prev in (("1", None), ("2", ("dt2", "k1")), ("3", ("dt2", "k2")), ("4", ("dt", "k3"))):
+
+    def stages(functions: dict[str, str], out: str) -> list[str]:
+        """The four RK4 stages and the update of ``out`` (the state array written)."""
+        rk: list[str] = []
+        steps = (("1", None), ("2", ("dt2", "k1")), ("3", ("dt2", "k2")), ("4", ("dt", "k3")))
+        for st, prev in steps:
+            for n in p.state_names:
+                rk.append(
+                    f"s{st}_{n} = x_{n}"
+                    if prev is None
+                    else f"s{st}_{n} = fma({prev[0]}, {prev[1]}_{n}, x_{n})"
+                )
+            for a in plan.in_stages:
+                rk += plan.assign(f"a_{a}", a, st, functions=functions)
+            for s_ in p.states:
+                rk += plan.assign(f"k{st}_{s_.name}", s_.name, st, deriv=True, functions=functions)
+            # the weighted sum k1 + 2 k2 + 2 k3 (+ k4 at the end) accumulates as the stages go,
+            # so that 5 sums rather than 15 stage slopes stay live (fewer register spills)
+            for n in p.state_names:
+                if st == "1":
+                    rk.append(f"ks_{n} = k1_{n}")
+                elif st in ("2", "3"):
+                    rk.append(f"ks_{n} = fma(2.0, k{st}_{n}, ks_{n})")
         for n in p.state_names:
-            rk.append(
-                f"s{st}_{n} = x_{n}"
-                if prev is None
-                else f"s{st}_{n} = fma({prev[0]}, {prev[1]}_{n}, x_{n})"
-            )
-        for a in plan.in_stages:
-            rk += plan.assign(f"a_{a}", a, st)
-        for s_ in p.states:
-            rk += plan.assign(f"k{st}_{s_.name}", s_.name, st, deriv=True)
-        # the weighted sum k1 + 2 k2 + 2 k3 (+ k4 at the end) accumulates as the stages go, so
-        # that 5 sums rather than 15 stage slopes stay live (fewer register spills)
-        for n in p.state_names:
-            if st == "1":
-                rk.append(f"ks_{n} = k1_{n}")
-            elif st in ("2", "3"):
-                rk.append(f"ks_{n} = fma(2.0, k{st}_{n}, ks_{n})")
-    for n in p.state_names:
-        rk.append(f"X[{sidx[n]}, w] = fma(dt6, ks_{n} + k4_{n}, x_{n})")
-    for j, sl in enumerate(spec.slots):
-        if sl.kind == "state":
-            rk.append(f"X[{sidx[sl.target]}, w] = v_{j} if o_{j} else X[{sidx[sl.target]}, w]")
+            rk.append(f"{out}[{sidx[n]}, w] = fma(dt6, ks_{n} + k4_{n}, x_{n})")
+        for j, sl in enumerate(spec.slots):
+            if sl.kind == "state":
+                r = sidx[sl.target]
+                rk.append(f"{out}[{r}, w] = v_{j} if o_{j} else {out}[{r}, w]")
+        return rk
+
+    rk = stages(COMPILED, "X")
+    # Saturated variant: tanh(x) is exactly +-1 for |x| >= 19.1 (mathfn.ftanh), which is where
+    # a friction law tanh(omega / eps) spends nearly all its time.  The variant computes the
+    # step with ftanh_sat (+-1 there, NaN elsewhere) into XN; a NaN in any new state sends the
+    # chunk's step to the full body.  Same bits either way, but no tanh on the common path.
+    has_tanh = any("ftanh(" in ln for ln in rk)
+    sat_map = {**COMPILED, "tanh": "ftanh_sat"}
+    rk_sat = stages(sat_map, "XN") if has_tanh and spec.saturated_variant else []
+    if rk_sat:
+        rk_sat.append(
+            "bad |= " + " | ".join(f"(XN[{i}, w] != XN[{i}, w])" for i in range(len(sidx)))
+        )
     names0 = plan.names("0")
     used = sorted(plan.used, key=list(names0).index)
     # reciprocals of parameters without a windowed slot are constant for the whole call:
@@ -347,6 +379,7 @@ def generate_source(spec: KernelSpec) -> str:
     alg_recips = [r for r in recips if r.split(" = ")[0][4:] in p.algebraic_names]
     base_recips = [r for r in recips if r not in alg_recips]
     world_body = prologue + base_recips + body + alg_recips + rk
+    sat_body = prologue + base_recips + body + alg_recips + rk_sat if rk_sat else []
 
     # ---- module header -----------------------------------------------------------------------
     add("# generated by counterfault.sim.codegen; do not edit")
@@ -354,7 +387,9 @@ def generate_source(spec: KernelSpec) -> str:
     add("import math")
     add("import numpy as np")
     add("from numba import njit, prange, uint64")
-    imports = sorted(set(COMPILED.values()) | {"fma", "prefer_wide_vectors", "arrays_do_not_alias"})
+    imports = sorted(
+        set(COMPILED.values()) | {"fma", "ftanh_sat", "prefer_wide_vectors", "arrays_do_not_alias"}
+    )
     add("from counterfault.sim.mathfn import " + ", ".join(imports))
     add("")
     add("")
@@ -384,6 +419,9 @@ def generate_source(spec: KernelSpec) -> str:
         add(f"{IND}for w in range(uwa, uwb):")
         for i, n in enumerate(const_params):
             add(f"{IND * 2}RP[{i}, w] = 1.0 / P[{pidx[n]}, w]")
+    if sat_body:
+        add(f"{IND}XN = np.empty_like(X)  # the saturated variant's new states")
+        add(f"{IND}full_until = 0  # steps before this one use the full body")
     add(f"{IND}Ts = DIV[{ctrl_col}] * dt")
     add(f"{IND}dt2 = 0.5 * dt")
     add(f"{IND}dt6 = dt / 6.0")
@@ -401,19 +439,24 @@ def generate_source(spec: KernelSpec) -> str:
 
     def sensor_block(si: int) -> None:
         s_ = sensors[si]
-        add(f"{b}if c{si} == 0:")
-        add(f"{b}{IND}for w in range(uwa, uwb):")
         if s_.signal in sidx:
             v = f"X[{sidx[s_.signal]}, w]"
         elif s_.signal == p.actuator:
             v = "U[w]"
         else:
             v = f"e_{s_.signal}"
-        add(f"{bb}v = {v}")
-        add(f"{bb}q = SENS[{si}, 1]")
-        add(f"{bb}if q > 0.0:")
-        add(f"{bb}{IND}v = SENS[{si}, 2] + q * math.floor((v - SENS[{si}, 2]) / q)")
-        add(f"{bb}Y[{si}, w] = v + SENS[{si}, 0] * NZ[grp[w], {si}, j{si}]")
+        noise = f"SENS[{si}, 0] * NZ[grp[w], {si}, j{si}]"
+        # the quantiser's switch is the same for every world: tested once, outside the loops
+        add(f"{b}if c{si} == 0:")
+        add(f"{b}{IND}q = SENS[{si}, 1]")
+        add(f"{b}{IND}qo = SENS[{si}, 2]")
+        add(f"{b}{IND}if q > 0.0:")
+        add(f"{b}{IND * 2}for w in range(uwa, uwb):")
+        add(f"{bb}{IND}v = qo + q * math.floor(({v} - qo) / q)")
+        add(f"{bb}{IND}Y[{si}, w] = v + {noise}")
+        add(f"{b}{IND}else:")
+        add(f"{b}{IND * 2}for w in range(uwa, uwb):")
+        add(f"{bb}{IND}Y[{si}, w] = {v} + {noise}")
 
     # do(x := c) on a state acts before anything reads the state in this step
     state_slots = [(j, sl) for j, sl in enumerate(spec.slots) if sl.kind == "state"]
@@ -432,16 +475,17 @@ def generate_source(spec: KernelSpec) -> str:
     add(f"{b}if c{ctrl_col} == 0:")
     add(f"{b}{IND}jc = j{ctrl_col}")
     add(f"{b}{IND}umax = CP[4]")
-    add(f"{b}{IND}for w in range(uwa, uwb):")
-    add(f"{bb}if CP[5] > 0.5:")
+    add(f"{b}{IND}if CP[5] > 0.5:")
+    add(f"{b}{IND * 2}for w in range(uwa, uwb):")
     add(f"{bb}{IND}e = REF[0, jc] - Y[{ci}, w]")
     add(f"{bb}{IND}v = CP[0] * e + CI[w] + CP[2] * REF[2, jc] + CP[3] * REF[1, jc]")
-    add(f"{bb}{IND}vs = min(max(v, -umax), umax)")
     add(f"{bb}{IND}# anti-windup by clamping: no integration while saturated and pushing further")
-    add(f"{bb}{IND}if not ((v > umax and e > 0.0) or (v < -umax and e < 0.0)):")
-    add(f"{bb}{IND * 2}CI[w] = min(max(CI[w] + CP[1] * Ts * e, -umax), umax)")
-    add(f"{bb}{IND}U[w] = vs")
-    add(f"{bb}else:")
+    add(f"{bb}{IND}hold = (v > umax and e > 0.0) or (v < -umax and e < 0.0)")
+    add(f"{bb}{IND}ci = min(max(CI[w] + CP[1] * Ts * e, -umax), umax)")
+    add(f"{bb}{IND}CI[w] = CI[w] if hold else ci")
+    add(f"{bb}{IND}U[w] = min(max(v, -umax), umax)")
+    add(f"{b}{IND}else:")
+    add(f"{b}{IND * 2}for w in range(uwa, uwb):")
     add(f"{bb}{IND}U[w] = min(max(OL[jc], -umax), umax)")
     for si, s_ in enumerate(sensors):
         if s_.signal not in sidx:
@@ -469,16 +513,17 @@ def generate_source(spec: KernelSpec) -> str:
             except KeyError as exc:
                 raise ValueError(f"reduction {r.name!r} reads unknown name {exc}") from None
             add(f"{bb}rv = {ex}")
-            upd = (
-                f"ACC[{ri}, w] += rv"
-                if r.kind == "sum"
-                else f"ACC[{ri}, w] = rv if rv > ACC[{ri}, w] else ACC[{ri}, w]"
-            )
-            if mk:
-                add(f"{bb}if {mk}:")
-                add(f"{bb}{IND}{upd}")
+            # branch-free (a masked-out sample adds 0 / keeps the maximum), so the loop
+            # over worlds vectorises
+            if r.kind == "sum":
+                add(
+                    f"{bb}ACC[{ri}, w] += (rv if {mk} else 0.0)"
+                    if mk
+                    else f"{bb}ACC[{ri}, w] += rv"
+                )
             else:
-                add(f"{bb}{upd}")
+                cond = f"({mk}) and rv > ACC[{ri}, w]" if mk else f"rv > ACC[{ri}, w]"
+                add(f"{bb}ACC[{ri}, w] = rv if {cond} else ACC[{ri}, w]")
 
     # decimated recording
     add(f"{b}if DIV[{rec_col}] > 0 and c{rec_col} == 0:")
@@ -503,9 +548,25 @@ def generate_source(spec: KernelSpec) -> str:
         add(f"{b}{IND}c{e} = 0")
 
     # the RK4 step, worlds innermost (the vectorised loop)
-    add(f"{b}for w in range(uwa, uwb):")
+    full = b
+    if sat_body:
+        # the saturated variant first; after a miss, the full body for SAT_BACKOFF steps
+        add(f"{b}if kk >= full_until:")
+        add(f"{b}{IND}bad = 0")
+        add(f"{b}{IND}for w in range(uwa, uwb):")
+        for line in sat_body:
+            add(b + IND * 2 + line)
+        add(f"{b}{IND}if bad:")
+        add(f"{b}{IND * 2}full_until = kk + {SAT_BACKOFF}")
+        add(f"{b}{IND}else:")
+        add(f"{b}{IND * 2}for w in range(uwa, uwb):")
+        for i in range(len(sidx)):
+            add(f"{b}{IND * 3}X[{i}, w] = XN[{i}, w]")
+        add(f"{b}if kk < full_until:")
+        full = b + IND
+    add(f"{full}for w in range(uwa, uwb):")
     for line in world_body:
-        add(b + IND + line)
+        add(full + IND + line)
     return "\n".join(L) + "\n"
 
 

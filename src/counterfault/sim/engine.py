@@ -75,6 +75,9 @@ class SimOptions:
     ``record_rate`` [Hz] stores true states, inputs and measurements (None: store nothing,
     only the streamed reductions).  ``hold`` names algebraic variables evaluated once per step
     instead of at each RK4 stage.  ``t0`` [s] is the start time (a run may start anywhere).
+    ``saturated_variant`` lets the kernel try each step with tanh() at +-1 first where every
+    argument is past its saturation (|x| >= 19.1), falling back to the full step otherwise: a
+    speed-up only, the bits are the same; False (for checks) always runs the full step.
     """
 
     duration: float
@@ -86,6 +89,7 @@ class SimOptions:
     t0: float = 0.0
     chunk: int = 64
     block_seconds: float = 1.0
+    saturated_variant: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.duration) and self.duration > 0):
@@ -175,6 +179,7 @@ def build_batch(
         hold=frozenset(options.hold),
         reductions=tuple(reductions),
         symptom_params=tuple(symptom_params),
+        saturated_variant=options.saturated_variant,
     )
     W = len(worlds)
     nx, npar, nf = len(plant.states), len(plant.parameters), len(plant.faults)

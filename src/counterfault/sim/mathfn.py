@@ -152,9 +152,12 @@ def _table_index(n: float, lo: float, hi: float, offset: float) -> uint64:
 @njit(cache=True, error_model="numpy", inline="always")
 def fexp(x: float) -> float:
     """e^x; results below 2^-1022 (x < -708) flush to 0, +inf above 709.78, NaN stays NaN."""
-    n = (fma(x, _INV_LN2, _SHIFT)) - _SHIFT
+    n = fma(x, _INV_LN2, _SHIFT) - _SHIFT
+    # n >= -1021 keeps every intermediate normal where x < -708 (the result is 0 there anyway):
+    # a subnormal 2^n r would cost a microcode assist of ~100 cycles per operation
+    n = n if n > -1021.0 else -1021.0
     r = fma(-n, _LN2_LO, fma(-n, _LN2_HI, x))
-    s = _POW2[_table_index(n, -1022.0, 1023.0, 1022.0)]
+    s = _POW2[_table_index(n, -1021.0, 1023.0, 1022.0)]
     y = fma(s * r, _poly_reduced(r), s)  # 2^n (1 + r P(r)); scaling by 2^n is exact
     y = y + y if n > 1023.0 else y  # 709.44 < x <= 709.78: 2^1024 is not in the table
     y = 0.0 if x < -708.0 else y
@@ -176,6 +179,16 @@ def ftanh(x: float) -> float:
     t = 1.0 if a >= 19.1 else t
     t = math.copysign(t, x)
     return x if x != x else t
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def ftanh_sat(x: float) -> float:
+    """``ftanh(x)`` where it saturates (exactly +-1 for |x| >= 19.1), NaN elsewhere and for NaN.
+
+    The kernel's saturated variant computes a step with this instead of ``ftanh`` and falls
+    back to the full step wherever a NaN comes out, so the bits are those of ``ftanh``.
+    """
+    return math.copysign(1.0, x) if abs(x) >= 19.1 else math.nan
 
 
 @njit(cache=True, error_model="numpy")
