@@ -208,7 +208,7 @@ def dc_motor(edition: str = "current") -> Plant:
                 "omega",
                 "rad/s",
                 "angular velocity, eq. 3",
-                E("(tau_m - tau_f - M_L - M_p) / J_eff"),
+                E("(tau_m - M_L - M_p - tau_f) / J_eff"),
             ),
             State("theta", "rad", "rotor angle, d theta/dt = omega", E("omega")),
             State("T_w", "K", "winding temperature, eq. 6", E("(P_cu - (T_w - T_h) / R_wh) / C_w")),

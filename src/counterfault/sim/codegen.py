@@ -10,7 +10,12 @@ needs a real module, which is why the source is written out rather than exec'd).
 Worlds are the innermost loop over contiguous arrays (``X[state, world]``), so the RK4 body
 vectorises across worlds; chunks of worlds run in parallel with ``prange``.  No ``fastmath``:
 a world's bits must not depend on its lane or its neighbours (negative controls are compared
-bit for bit).
+bit for bit).  What fastmath would have bought is written out instead, the same in every lane:
+fused multiply-adds as explicit ``fma`` calls (``a*b + c`` in mechanisms is contracted here, by
+a fixed rule), divisions by step constants as multiplications by reciprocals computed once.
+The kernel also asks LLVM for 512-bit vectors where the CPU has AVX-512, promises that its
+array arguments do not overlap (no run-time overlap checks before each loop), and tries each
+step first with ``tanh`` at its saturated value (see ``generate_source``).
 """
 
 from __future__ import annotations

@@ -160,9 +160,9 @@ def fexp(x: float) -> float:
     s = _POW2[_table_index(n, -1021.0, 1023.0, 1022.0)]
     y = fma(s * r, _poly_reduced(r), s)  # 2^n (1 + r P(r)); scaling by 2^n is exact
     y = y + y if n > 1023.0 else y  # 709.44 < x <= 709.78: 2^1024 is not in the table
-    y = 0.0 if x < -708.0 else y
-    y = math.inf if x > 709.78 else y
-    return x if x != x else y
+    # the special cases are known from x long before y: one select at the end of the chain
+    special = 0.0 if x < -708.0 else (math.inf if x > 709.78 else x)
+    return special if (x < -708.0 or x > 709.78 or x != x) else y
 
 
 @njit(cache=True, error_model="numpy", inline="always")
