@@ -16,7 +16,8 @@ All figures come from one run of this script, through the public engine (``simul
   (``benchmarks/baseline_scipy.py``: plain-Python rhs, ``solve_ivp`` RK45 once per 1 ms tick),
   wall / (simulated time / 1e-4 s), i.e. per RK4 step the engine would take.
 * ``speedup_batched_vs_baseline = baseline_ns_per_step / batched_ns_per_world_step``.
-* ``peak_rss_mb_1200s``: ``ru_maxrss`` of a fresh subprocess that simulates one closed-loop
+* ``peak_rss_mb_1200s``: the peak resident memory (``VmHWM``; ``ru_maxrss`` where there is no
+  /proc) of a fresh subprocess that simulates one closed-loop
   world for 1200 s storing everything at 1 kHz (the kernel is compiled and on disk before it
   starts, so the figure is the run's, not the compiler's).
 
@@ -132,9 +133,13 @@ def rss_child(seconds: float) -> None:
     )
     wall = time.perf_counter() - t0
     assert res.records is not None
+    maxrss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     out = {
-        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-        "vm_hwm_mb": _vm_kb("VmHWM") / 1024.0,
+        # VmHWM, not ru_maxrss: Linux carries ru_maxrss across exec, so a child forked from a
+        # parent that had just compiled a kernel (~350 MB) would report the parent's peak
+        "peak_rss_mb": hwm if math.isfinite(hwm := _vm_kb("VmHWM") / 1024.0) else maxrss,
+        "vm_hwm_mb": hwm,
+        "ru_maxrss_mb": maxrss,
         "rss_before_run_mb": rss_ready,
         "records_mb": res.records.nbytes / 2**20,
         "records_shape": list(res.records.shape),
