@@ -198,3 +198,28 @@ def test_the_saturated_tanh_variant_changes_no_bit(plant, nominal):
     # and the run did visit both regimes
     omega = full.records[:, full.channels.index("omega")]
     assert (np.abs(omega) < 19.1 * nominal["eps"]).any() and (np.abs(omega) > 2.0).any()
+
+
+def test_threads_and_chunking_change_no_bit(plant, nominal):
+    # 40 worlds on one thread (one chunk, called directly) against chunks of 16 on the thread
+    # pool (the parallel path, where chunks share the state arrays the kernel declares noalias)
+    import numba
+
+    worlds = [World(f"w{i}", dict(nominal, J=nominal["J"] * (1 + 0.01 * i))) for i in range(40)]
+
+    def run(chunk):
+        return simulate(
+            plant,
+            worlds,
+            controller=PIController(),
+            exogenous=Exogenous(reference=Sine(1.0, 1.0), load=Constant(0.05)),
+            options=SimOptions(duration=0.3, record_rate=1000.0, chunk=chunk),
+        )
+
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        one = run(64)
+    finally:
+        numba.set_num_threads(threads)
+    assert np.array_equal(one.records, run(16).records)
