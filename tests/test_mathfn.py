@@ -61,3 +61,22 @@ def test_fma_rounds_once():
     # a*b = 1 - 2^-60 exactly; rounded first it is 1.0 and a*b + c would be 0
     assert f(a, b, c) == float(Fraction(a) * Fraction(b) + Fraction(c)) == -(2.0**-60)
     assert a * b + c == 0.0
+
+
+def test_the_scalar_versions_with_early_returns_give_the_same_bits():
+    from counterfault.sim.mathfn import fexp_b, ftanh_b
+
+    rng = np.random.default_rng(3)
+    xs = np.concatenate(
+        [
+            np.linspace(-750, 720, 40001),
+            np.linspace(-0.4, 0.4, 40001),
+            rng.normal(0, 30, 20000),
+            [0.0, -0.0, 0.34, -0.34, 0.3399999999999999, 19.1, -19.1, 19.099999999999998],
+            [-708.0, -708.0000000000001, 709.78, math.inf, -math.inf, math.nan],
+        ]
+    )
+    for x in xs:
+        for fast, ref in ((fexp_b, fexp), (ftanh_b, ftanh)):
+            a, b = fast(x), ref(x)
+            assert (a == b and math.copysign(1, a) == math.copysign(1, b)) or (a != a and b != b)

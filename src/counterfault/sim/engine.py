@@ -436,7 +436,9 @@ def simulate(
                 dt,
                 rec_j,
             )
-            if single:
+            if W == 1:
+                mod._chunk1(*args, 0, W)  # scalar code with early returns, same bits
+            elif single:
                 mod._chunk(*args, 0, W)
             else:
                 mod.advance(*args, chunk)

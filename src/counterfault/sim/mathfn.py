@@ -182,6 +182,29 @@ def ftanh(x: float) -> float:
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def fexp_b(x: float) -> float:
+    """``fexp(x)``, bit for bit, with early returns for a scalar step.
+
+    For |x| < 0.34 the reduction gives n = 0, r = x and 2^n = 1 exactly, so e^x is
+    1 + x P(x) straight away (a shorter critical path); below -708 the result is 0.  A vector
+    loop computes both sides of a branch, which is why the vectorised kernel uses ``fexp``.
+    """
+    if abs(x) < 0.34:  # |x| / ln2 < 0.4905: the rounding gives n = 0
+        return fma(x, _poly_reduced(x), 1.0)
+    if x < -708.0:
+        return 0.0
+    return fexp(x)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def ftanh_b(x: float) -> float:
+    """``ftanh(x)``, bit for bit, returning +-1 at once where it saturates (scalar steps)."""
+    if abs(x) >= 19.1:
+        return math.copysign(1.0, x)
+    return ftanh(x)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def ftanh_sat(x: float) -> float:
     """``ftanh(x)`` where it saturates (exactly +-1 for |x| >= 19.1), NaN elsewhere and for NaN.
 
