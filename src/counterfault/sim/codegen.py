@@ -180,9 +180,10 @@ def _mathfn_digest() -> str:
 
 
 def kernel(spec: KernelSpec) -> ModuleType:
-    """The compiled kernel module for ``spec``: ``advance`` (chunks of worlds in parallel) and
-    ``_chunk`` (one chunk, no thread pool).  Generated, written, imported and cached; a second
-    request for the same structure costs a dictionary lookup."""
+    """The compiled kernel module for ``spec``: ``advance`` (chunks of worlds in parallel),
+    ``_chunk`` (one chunk, no thread pool) and ``_chunk1`` (one world, scalar code).
+    Generated, written, imported and cached; a second request for the same structure costs a
+    dictionary lookup."""
     key = _structure_key(spec)
     if key in _BY_STRUCTURE:
         return _BY_STRUCTURE[key]

@@ -252,11 +252,10 @@ def _layout(n_worlds: int, max_chunk: int) -> tuple[int, int]:
 
     A batch of 6 worlds would otherwise run 4 in the vector loop and 2 in its slow scalar
     remainder (with 4 lanes); padded to whole vectors (``vector_lanes()``) it runs as full
-    vectors only.  Padding worlds are copies of the last
-    one; a world's bits do not depend on its lane, so they change nothing and are dropped from
-    the result.  Chunks handed to different threads hold at least 16 worlds: with fewer, the
-    threads write the same cache lines of the state arrays at every step (false sharing) and
-    two threads run slower than one.
+    vectors only.  Padding worlds are copies of the last one; a world's bits do not depend on
+    its lane, so they change nothing and are dropped from the result.  Chunks handed to
+    different threads hold at least 16 worlds: with fewer, the threads write the same cache
+    lines of the state arrays at every step (false sharing) and two threads run slower than one.
     """
     import numba
 
