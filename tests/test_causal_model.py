@@ -12,13 +12,13 @@ from counterfault.sim.codegen import generate_source
 from counterfault.sim.engine import Exogenous, SimOptions, build_batch, simulate
 
 
-def closed_loop(plant, worlds, seeds=(0,), duration=0.5, ref=None, record=1000.0):
+def closed_loop(plant, worlds, seeds=(0,), duration=0.5, ref=None, record=1000.0, **options):
     return simulate(
         plant,
         worlds,
         controller=PIController(),
         exogenous=Exogenous(reference=ref or Sine(1.0, 1.0), load=Constant(0.05)),
-        options=SimOptions(duration=duration, record_rate=record),
+        options=SimOptions(duration=duration, record_rate=record, **options),
         seeds=seeds,
     )
 
@@ -182,16 +182,8 @@ def test_the_saturated_tanh_variant_changes_no_bit(plant, nominal):
         World(f"eps{i}", dict(nominal, eps=nominal["eps"] * (1 + 3 * i))) for i in range(5)
     ] + [World("fmf2", nominal, faults=(Fault("FMF2", 0.002),))]
 
-    def run(sat):
-        return simulate(
-            plant,
-            worlds,
-            controller=PIController(),
-            exogenous=Exogenous(reference=Sine(1.0, 1.0), load=Constant(0.05)),
-            options=SimOptions(duration=1.0, record_rate=1000.0, saturated_variant=sat),
-        )
-
-    fast, full = run(True), run(False)
+    fast = closed_loop(plant, worlds, duration=1.0, saturated_variant=True)
+    full = closed_loop(plant, worlds, duration=1.0, saturated_variant=False)
     assert np.array_equal(fast.records, full.records)
     for name in plant.state_names:
         assert np.array_equal(fast.final_state[name], full.final_state[name])
@@ -207,19 +199,10 @@ def test_threads_and_chunking_change_no_bit(plant, nominal):
 
     worlds = [World(f"w{i}", dict(nominal, J=nominal["J"] * (1 + 0.01 * i))) for i in range(40)]
 
-    def run(chunk):
-        return simulate(
-            plant,
-            worlds,
-            controller=PIController(),
-            exogenous=Exogenous(reference=Sine(1.0, 1.0), load=Constant(0.05)),
-            options=SimOptions(duration=0.3, record_rate=1000.0, chunk=chunk),
-        )
-
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
     try:
-        one = run(64)
+        one = closed_loop(plant, worlds, duration=0.3, chunk=64)
     finally:
         numba.set_num_threads(threads)
-    assert np.array_equal(one.records, run(16).records)
+    assert np.array_equal(one.records, closed_loop(plant, worlds, duration=0.3, chunk=16).records)
