@@ -157,7 +157,7 @@ def fexp(x: float) -> float:
     # a subnormal 2^n r would cost a microcode assist of ~100 cycles per operation
     n = n if n > -1021.0 else -1021.0
     r = fma(-n, _LN2_LO, fma(-n, _LN2_HI, x))
-    s = _POW2[_table_index(n, -1021.0, 1023.0, 1022.0)]
+    s = _POW2[uint64((n if n < 1023.0 else 1023.0) + 1022.0)]  # n >= -1021 already
     y = fma(s * r, _poly_reduced(r), s)  # 2^n (1 + r P(r)); scaling by 2^n is exact
     y = y + y if n > 1023.0 else y  # 709.44 < x <= 709.78: 2^1024 is not in the table
     # the special cases are known from x long before y: one select at the end of the chain
