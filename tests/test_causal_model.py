@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from counterfault.control.controller import PIController
-from counterfault.control.profiles import Constant, Sine
+from counterfault.control.profiles import Constant, Ramp, Sine
 from counterfault.scm.interventions import Fault, ReplaceMechanism, SetParameter, SetVariable, World
 from counterfault.sim.codegen import generate_source
 from counterfault.sim.engine import Exogenous, SimOptions, build_batch, simulate
@@ -190,6 +190,29 @@ def test_the_saturated_tanh_variant_changes_no_bit(plant, nominal):
     # and the run did visit both regimes
     omega = full.records[:, full.channels.index("omega")]
     assert (np.abs(omega) < 19.1 * nominal["eps"]).any() and (np.abs(omega) > 2.0).any()
+
+
+def test_the_saturated_exp_variant_changes_no_bit(plant, nominal):
+    # a ramp to 2000 rpm from rest: exp(-(omega / omega_C)**2) flushes to 0 once |omega| >
+    # sqrt(708) omega_C (133 rad/s nominal; 213 rad/s for 1.6 omega_C, above the reference's
+    # 209 rad/s); the worlds differ in omega_C and eps, so a chunk's lanes cross their limits
+    # at different steps and every variant of the cascade runs: exp and tanh saturated, tanh
+    # only, the full step.  Records at 10 kHz: every step is compared.
+    worlds = [
+        World(f"w{i}", dict(nominal, omega_C=nominal["omega_C"] * c, eps=nominal["eps"] * e))
+        for i, (c, e) in enumerate([(1.0, 1.0), (0.5, 3.0), (1.2, 1.0), (1.6, 8.0), (0.8, 0.5)])
+    ] + [World("fmf2", nominal, faults=(Fault("FMF2", 0.002),))]
+    ref = Ramp(slope=209.43951023931953)
+    kw = dict(duration=0.6, ref=ref, record=10000.0)
+    fast = closed_loop(plant, worlds, saturated_variant=True, **kw)
+    full = closed_loop(plant, worlds, saturated_variant=False, **kw)
+    assert fast.records.tobytes() == full.records.tobytes()
+    for name in plant.state_names:
+        assert fast.final_state[name].tobytes() == full.final_state[name].tobytes()
+    omega = full.records[:, full.channels.index("omega")]
+    arg = omega / np.array([w.parameters["omega_C"] for w in worlds])[:, None]
+    assert (arg**2 > 708.0).any() and (arg**2 < 708.0).any()  # both sides of exp's limit
+    assert (np.abs(omega) < 19.1 * nominal["eps"]).any()  # and of tanh's
 
 
 def test_threads_and_chunking_change_no_bit(plant, nominal):

@@ -45,3 +45,20 @@ def test_arrays_the_kernel_writes_must_not_overlap_its_other_arguments():
     _check_distinct([x], [np.zeros(3)])
     with pytest.raises(RuntimeError, match="overlap"):
         _check_distinct([x], [x[1]])
+
+
+def test_saturated_calls_are_hoisted_with_a_miss_flag_each():
+    from counterfault.sim.saturation import saturate_lines
+
+    got = saturate_lines(
+        ["a = fma(p, fexp(-(x * x)), c) * ftanh(fexp(y))", "b = ftanh(x)"], frozenset({"fexp"})
+    )
+    # only the functions asked for; a nested call's argument is hoisted before its parent's
+    assert got == [
+        "zs_0 = -(x * x)",
+        "bad |= fexp_miss(zs_0)",
+        "zs_1 = y",
+        "bad |= fexp_miss(zs_1)",
+        "a = fma(p, fexp_sat(zs_0), c) * ftanh(fexp_sat(zs_1))",
+        "b = ftanh(x)",
+    ]

@@ -82,6 +82,28 @@ def test_the_scalar_versions_with_early_returns_give_the_same_bits():
             assert (a == b and math.copysign(1, a) == math.copysign(1, b)) or (a != a and b != b)
 
 
+def test_the_saturated_versions_are_exact_wherever_their_miss_test_is_false():
+    # the kernel's saturated variants (sim.saturation) rest on this: no miss, same bits (a
+    # miss where the function is at its limit anyway only costs a step of the full body)
+    from counterfault.sim.mathfn import fexp_miss, fexp_sat, ftanh_miss, ftanh_sat
+
+    xs = np.concatenate(
+        [
+            np.linspace(-800, 720, 60001),
+            np.linspace(-25, 25, 50001),
+            [0.0, -0.0, 19.1, -19.1, 19.099999999999998, -19.099999999999998],
+            [-708.0, -707.9999999999999, -708.0000000000001, math.inf, -math.inf, math.nan],
+        ]
+    )
+    for sat, miss, ref in ((fexp_sat, fexp_miss, fexp), (ftanh_sat, ftanh_miss, ftanh)):
+        hits = 0
+        for x in xs:
+            if not miss(x):
+                hits += 1
+                assert np.float64(sat(x)).tobytes() == np.float64(ref(x)).tobytes(), x
+        assert hits > 3000  # the saturated range was visited
+
+
 def test_pow2n_is_the_exact_power_of_two_in_scalar_and_vector_code():
     # 2^n from its bits replaced a table of the exact powers: it must give the same numbers
     # (bit for bit: the kernel's results did not change), whether or not LLVM vectorises

@@ -137,6 +137,15 @@ class Expression:
         ast.fix_missing_locations(tree)
         return ast.unparse(tree)
 
+    def is_call(self, function: str) -> bool:
+        """Whether the whole expression is one call of ``function`` (e.g. ``gate(...)``)."""
+        body = parse(self.source).body
+        return (
+            isinstance(body, ast.Call)
+            and isinstance(body.func, ast.Name)
+            and body.func.id == function
+        )
+
     def evaluate(
         self, values: Mapping[str, float], functions: Mapping[str, Callable[..., float]]
     ) -> float:

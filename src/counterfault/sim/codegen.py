@@ -14,8 +14,10 @@ bit for bit).  What fastmath would have bought is written out instead, the same 
 fused multiply-adds as explicit ``fma`` calls (``a*b + c`` in mechanisms is contracted here, by
 a fixed rule), divisions by step constants as multiplications by reciprocals computed once.
 The kernel also asks LLVM for 512-bit vectors where the CPU has AVX-512, promises that its
-array arguments do not overlap (no run-time overlap checks before each loop), and tries each
-step first with ``tanh`` at its saturated value (see ``generate_source``).
+array arguments do not overlap (no run-time overlap checks before each loop), tries each step
+first with ``exp`` and ``tanh`` at their saturated values (:mod:`counterfault.sim.saturation`)
+and leaves out the terms of faults absent from every world of the call
+(:mod:`counterfault.sim.fold`): speed-ups whose bits are the full step's.
 """
 
 from __future__ import annotations
@@ -34,9 +36,11 @@ from types import ModuleType
 from counterfault.control.controller import LoopGains
 from counterfault.scm.expr import Expression
 from counterfault.scm.model import Plant
+from counterfault.sim.fold import fold_lines
 from counterfault.sim.mathfn import COMPILED, REFERENCE, host_has_avx512
+from counterfault.sim.saturation import SATURABLE, saturate_lines
 
-KERNEL_FORMAT = 8  # bump when the generated layout changes (mathfn changes are hashed in)
+KERNEL_FORMAT = 9  # bump when the generated layout changes (mathfn changes are hashed in)
 
 #: Expression functions of the one-world chunk function: the same bits, with early returns.
 SCALAR = {**COMPILED, "exp": "fexp_b", "tanh": "ftanh_b"}
@@ -105,8 +109,12 @@ class KernelSpec:
     hold: frozenset[str] = frozenset()
     reductions: tuple[Reduction, ...] = ()
     symptom_params: tuple[str, ...] = ()
-    #: generate the saturated-tanh variant of the step (speed only: the bits are the same)
+    #: generate the saturated variants of the step (tanh at +-1, exp at +0: speed only, the
+    #: bits are the same; :mod:`counterfault.sim.saturation`)
     saturated_variant: bool = True
+    #: faults whose magnitude is +0.0 in every world for the whole call: their terms are
+    #: folded out of the generated step where that is exact (:func:`fold_lines`)
+    absent: frozenset[str] = frozenset()
 
     @property
     def record_channels(self) -> tuple[str, ...]:
@@ -164,6 +172,7 @@ def _structure_key(spec: KernelSpec) -> tuple:
         spec.reductions,
         spec.symptom_params,
         spec.saturated_variant,
+        tuple(sorted(spec.absent)),
     )
 
 
@@ -342,17 +351,18 @@ def generate_source(spec: KernelSpec) -> str:
         return rk
 
     rk = stages(COMPILED, "X")
-    # Saturated variant: tanh(x) is exactly +-1 for |x| >= 19.1 (mathfn.ftanh), which is where
-    # a friction law tanh(omega / eps) spends nearly all its time.  The variant computes the
-    # step with ftanh_sat (+-1 there, NaN elsewhere) into XN; a NaN in any new state sends the
-    # chunk's step to the full body.  Same bits either way, but no tanh on the common path.
-    has_tanh = any("ftanh(" in ln for ln in rk)
-    sat_map = {**COMPILED, "tanh": "ftanh_sat"}
-    rk_sat = stages(sat_map, "XN") if has_tanh and spec.saturated_variant else []
-    if rk_sat:
-        rk_sat.append(
-            "bad |= " + " | ".join(f"(XN[{i}, w] != XN[{i}, w])" for i in range(len(sidx)))
-        )
+    # Saturated variants (sim.saturation): the step with tanh at +-1 and exp at +0 where every
+    # world's argument is past its saturation (|x| >= 19.1, x < -708), which is where a
+    # friction law tanh(omega / eps) and a Stribeck term exp(-(omega / omega_C)**2) spend most
+    # of their time.  Tried most saturated first; a miss in any world of the chunk sends the
+    # step to the next variant and finally the full body.  Same bits on every path.
+    calls = {fn for fn in SATURABLE if any(f"{fn}(" in ln for ln in rk)}
+    levels: list[frozenset[str]] = []
+    if spec.saturated_variant and calls:
+        levels.append(frozenset(calls))
+        if calls == {"fexp", "ftanh"}:
+            levels.append(frozenset({"ftanh"}))  # exp saturates far later than tanh
+    rk_out = stages(COMPILED, "XN") if levels else []
     names0 = plan.names("0")
     used = sorted(plan.used, key=list(names0).index)
     # reciprocals of parameters without a windowed slot are constant for the whole call:
@@ -391,8 +401,35 @@ def generate_source(spec: KernelSpec) -> str:
     alg_recips = [r for r in recips if r.split(" = ")[0][4:] in p.algebraic_names]
     base_recips = [r for r in recips if r not in alg_recips]
     world_body = prologue + base_recips + body + alg_recips + rk
-    sat_body = prologue + base_recips + body + alg_recips + rk_sat if rk_sat else []
+    sat_body = prologue + base_recips + body + alg_recips + rk_out if levels else []
     single_body = prologue + base_recips + body + alg_recips + stages(SCALAR, "X")
+    if spec.absent:
+        # faults that are +0.0 everywhere in this call: their terms folded out where exact
+        # (sim.fold; the engine normalises parameter rows so that none holds -0.0)
+        def reciprocal_row(name: str) -> int | None:
+            n = name[2:] if name.startswith("p_") else None
+            if n is None or n not in pidx or n in slotted:
+                return None
+            if n not in const_params:
+                const_params.append(n)
+            return const_params.index(n)
+
+        gates = {
+            f"a_{a}"
+            for a in p.algebraic_names
+            if a not in plan.slot and a not in plan.rep and plan.mech[a].is_call("gate")
+        }
+        fold = functools.partial(
+            fold_lines,
+            zero={f"f_{f}" for f in spec.absent},
+            nonneg=gates,
+            notnegzero={f"p_{n}" for n in p.parameter_names if n not in slotted},
+            reciprocal_row=reciprocal_row,
+        )
+        world_body = fold(world_body)
+        sat_body = fold(sat_body) if sat_body else []
+        single_body = fold(single_body)
+    sat_bodies = [saturate_lines(sat_body, lv) for lv in levels]
 
     # ---- module header -----------------------------------------------------------------------
     add("# generated by counterfault.sim.codegen; do not edit")
@@ -400,7 +437,8 @@ def generate_source(spec: KernelSpec) -> str:
     add("import math")
     add("import numpy as np")
     add("from numba import njit, prange, uint64")
-    extra = {"fma", "ftanh_sat", "prefer_wide_vectors", "arrays_do_not_alias"}
+    extra = {"fma", "prefer_wide_vectors", "arrays_do_not_alias"}
+    extra |= {name for pair in SATURABLE.values() for name in pair}
     imports = sorted(set(COMPILED.values()) | set(SCALAR.values()) | extra)
     add("from counterfault.sim.mathfn import " + ", ".join(imports))
     add("from counterfault.control.laws import open_loop_step, pi_step")
@@ -419,7 +457,7 @@ def generate_source(spec: KernelSpec) -> str:
     add("")
     add("")
 
-    def emit_chunk(fname: str, world_body: list[str], sat_body: list[str]) -> None:
+    def emit_chunk(fname: str, world_body: list[str], sat_bodies: list[list[str]]) -> None:
         """One chunk function: sensors, controller, reductions, recording, RK4."""
         add('@njit(cache=True, nogil=True, error_model="numpy")')
         add(f"def {fname}({args}, wa, wb):")
@@ -435,9 +473,10 @@ def generate_source(spec: KernelSpec) -> str:
             add(f"{IND}for w in range(uwa, uwb):")
             for i, n in enumerate(const_params):
                 add(f"{IND * 2}RP[{i}, w] = 1.0 / P[{pidx[n]}, w]")
-        if sat_body:
-            add(f"{IND}XN = np.empty_like(X)  # the saturated variant's new states")
-            add(f"{IND}full_until = 0  # steps before this one use the full body")
+        if sat_bodies:
+            add(f"{IND}XN = np.empty_like(X)  # a saturated variant's new states")
+        for i in range(len(sat_bodies)):
+            add(f"{IND}skip{i} = 0  # steps before this one skip saturated variant {i}")
         add(f"{IND}Ts = DIV[{ctrl_col}] * dt")
         add(f"{IND}dt2 = 0.5 * dt")
         add(f"{IND}dt6 = dt / 6.0")
@@ -583,26 +622,30 @@ def generate_source(spec: KernelSpec) -> str:
 
         # the RK4 step, worlds innermost (the vectorised loop)
         full = b
-        if sat_body:
-            # the saturated variant first; after a miss, the full body for SAT_BACKOFF steps
-            add(f"{b}if kk >= full_until:")
-            add(f"{b}{IND}bad = 0")
-            add(f"{b}{IND}for w in range(uwa, uwb):")
-            for line in sat_body:
-                add(b + IND * 2 + line)
-            add(f"{b}{IND}if bad:")
-            add(f"{b}{IND * 2}full_until = kk + {SAT_BACKOFF}")
-            add(f"{b}{IND}else:")
-            add(f"{b}{IND * 2}for w in range(uwa, uwb):")
-            for i in range(len(sidx)):
-                add(f"{b}{IND * 3}X[{i}, w] = XN[{i}, w]")
-            add(f"{b}if kk < full_until:")
+        if sat_bodies:
+            # the saturated variants first; after a miss, variant i is skipped for SAT_BACKOFF
+            # steps; the full body where none stepped
+            add(f"{b}stepped = False")
+            for i, sb in enumerate(sat_bodies):
+                add(f"{b}if {'' if i == 0 else 'not stepped and '}kk >= skip{i}:")
+                add(f"{b}{IND}bad = 0")
+                add(f"{b}{IND}for w in range(uwa, uwb):")
+                for line in sb:
+                    add(b + IND * 2 + line)
+                add(f"{b}{IND}if bad:")
+                add(f"{b}{IND * 2}skip{i} = kk + {SAT_BACKOFF}")
+                add(f"{b}{IND}else:")
+                add(f"{b}{IND * 2}stepped = True")
+                add(f"{b}{IND * 2}for w in range(uwa, uwb):")
+                for k in range(len(sidx)):
+                    add(f"{b}{IND * 3}X[{k}, w] = XN[{k}, w]")
+            add(f"{b}if not stepped:")
             full = b + IND
         add(f"{full}for w in range(uwa, uwb):")
         for line in world_body:
             add(full + IND + line)
 
-    emit_chunk("_chunk", world_body, sat_body)
+    emit_chunk("_chunk", world_body, sat_bodies)
     # One world runs the scalar code of the loop anyway; its own function uses exp and tanh
     # with early returns (mathfn.fexp_b/ftanh_b, the same bits), which a scalar step can take
     # and a vector cannot.  Compiled only when a one-world run first calls it.

@@ -9,6 +9,7 @@ any time.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -93,9 +94,14 @@ class SimOptions:
     ``record_rate`` [Hz] stores true states, inputs and measurements (None: store nothing,
     only the streamed reductions).  ``hold`` names algebraic variables evaluated once per step
     instead of at each RK4 stage.  ``t0`` [s] is the start time (a run may start anywhere).
-    ``saturated_variant`` lets the kernel try each step with tanh() at +-1 first where every
-    argument is past its saturation (|x| >= 19.1), falling back to the full step otherwise: a
-    speed-up only, the bits are the same; False (for checks) always runs the full step.
+    ``saturated_variant`` lets the kernel try each step with exp() at +0 and tanh() at +-1
+    first where every argument is past its saturation (x < -708, |x| >= 19.1), then with
+    tanh() alone, falling back to the full step otherwise: a speed-up only, the bits are the
+    same; False (for checks) always runs the full step.
+    ``fold_absent`` compiles the step without the terms of faults that are +0.0 in every world
+    of the call (:mod:`counterfault.sim.fold`; the bits are the same): True always, False
+    never, None (default) where the call is long enough to repay a compile of its own
+    (:data:`FOLD_MIN_WORLD_STEPS`).
     """
 
     duration: float
@@ -108,6 +114,7 @@ class SimOptions:
     chunk: int = 64
     block_seconds: float = 1.0
     saturated_variant: bool = True
+    fold_absent: bool | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.duration) and self.duration > 0):
@@ -267,7 +274,23 @@ def build_batch(
                     if not options.allow_unstable:
                         raise
                     warnings.warn(str(exc), RuntimeWarning, stacklevel=3)
+    # no parameter holds -0.0 (a kernel with absent faults folded relies on it: sim.fold)
+    P += 0.0
     return Batch(spec, X, P, FM, FT0, FT1, OV, OT0, OT1, grp, stiffest)
+
+
+#: world-steps from which a call folds its absent faults out of the step by default
+#: (``SimOptions.fold_absent``): a structure's folded kernel is compiled once per fault set,
+#: which a long run repays (a 1200 s scenario is 1.2e7 steps a world) and a short one would not
+FOLD_MIN_WORLD_STEPS = 20_000_000
+
+
+def absent_faults(plant: Plant, batch: Batch, t_first: float, t_end: float) -> frozenset[str]:
+    """Faults whose magnitude is +0.0 in every world at every step in [t_first, t_end]: the
+    magnitude is +0.0 itself, or the fault's window lies outside the call."""
+    fm, t0, t1 = batch.FM, batch.FT0, batch.FT1
+    off = ((fm == 0.0) & ~np.signbit(fm)) | (t0 >= t1) | (t1 <= t_first) | (t0 > t_end)
+    return frozenset(f for i, f in enumerate(plant.fault_ids) if off[i].all())
 
 
 #: smallest chunk of worlds worth a thread of its own (see _layout)
@@ -421,6 +444,14 @@ def simulate(
     exo_inputs = list(plant.exogenous_inputs)
     profiles = exo.profiles(plant)
     refs = exo.loop_references(plant)
+    fold = options.fold_absent
+    if fold is None:
+        fold = W_real * n_total >= FOLD_MIN_WORLD_STEPS
+    if fold:
+        t_first, t_end = k_start * dt, (k_start + n_total) * dt
+        absent = absent_faults(plant, batch, t_first, t_end)
+        if absent:
+            batch.spec = dataclasses.replace(batch.spec, absent=absent)
     mod = kernel(batch.spec)
     # one chunk: call it directly, without a thread pool whose idle threads would spin
     single = W <= chunk

@@ -239,12 +239,27 @@ def ftanh_b(x: float) -> float:
 
 @njit(cache=True, error_model="numpy", inline="always")
 def ftanh_sat(x: float) -> float:
-    """``ftanh(x)`` where it saturates (exactly +-1 for |x| >= 19.1), NaN elsewhere and for NaN.
+    """``ftanh(x)`` where it saturates: exactly +-1 for |x| >= 19.1 (:func:`ftanh_miss` is
+    False there).  The kernel's saturated variants call it (:mod:`counterfault.sim.saturation`)."""
+    return math.copysign(1.0, x)
 
-    The kernel's saturated variant computes a step with this instead of ``ftanh`` and falls
-    back to the full step wherever a NaN comes out, so the bits are those of ``ftanh``.
-    """
-    return math.copysign(1.0, x) if abs(x) >= 19.1 else math.nan
+
+@njit(cache=True, error_model="numpy", inline="always")
+def ftanh_miss(x: float) -> bool:
+    """Whether ``ftanh_sat(x)`` is not ``ftanh(x)``: |x| < 19.1, or NaN."""
+    return not (abs(x) >= 19.1)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def fexp_sat(x: float) -> float:
+    """``fexp(x)`` where it flushes to 0: exactly +0 for x < -708 (:func:`fexp_miss` is False)."""
+    return 0.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def fexp_miss(x: float) -> bool:
+    """Whether ``fexp_sat(x)`` is not ``fexp(x)``: x >= -708, or NaN."""
+    return not (x < -708.0)
 
 
 @njit(cache=True, error_model="numpy")
