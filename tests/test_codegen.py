@@ -62,3 +62,17 @@ def test_saturated_calls_are_hoisted_with_a_miss_flag_each():
         "a = fma(p, fexp_sat(zs_0), c) * ftanh(fexp_sat(zs_1))",
         "b = ftanh(x)",
     ]
+
+
+def test_reductions_of_one_event_compute_a_shared_gate_or_value_once():
+    from counterfault.sim.codegen import _shared_subexpressions
+
+    gate = "fgate(Y[2, w], SP[0], SP[1])"
+    texts = ["Y[1, w] * Y[1, w]", f"{gate} > 0.5", "fabs(Y[1, w])", f"{gate} < 0.5", "1.0", ""]
+    temps, out = _shared_subexpressions(texts + ["Y[1, w] * Y[1, w]", "fabs(Y[1, w])"], "t")
+    assert temps == [
+        ("t_0", "Y[1, w] * Y[1, w]"),
+        ("t_1", gate),
+        ("t_2", "fabs(Y[1, w])"),
+    ]
+    assert out == ["t_0", "t_1 > 0.5", "t_2", "t_1 < 0.5", "1.0", "", "t_0", "t_2"]

@@ -22,6 +22,7 @@ and leaves out the terms of faults absent from every world of the call
 
 from __future__ import annotations
 
+import ast
 import functools
 import hashlib
 import importlib.util
@@ -577,23 +578,33 @@ def generate_source(spec: KernelSpec) -> str:
             col = ctrl_col if when == "control" else snames.index(when)
             add(f"{b}if c{col} == 0:")
             add(f"{b}{IND}for w in range(uwa, uwb):")
+            texts: list[str] = []
             for ri in idxs:
                 r = spec.reductions[ri]
                 try:
-                    ex = Expression(r.expr).rename(rnames, COMPILED)
-                    mk = Expression(r.mask).rename(rnames, COMPILED) if r.mask else None
+                    texts.append(Expression(r.expr).rename(rnames, COMPILED))
+                    texts.append(Expression(r.mask).rename(rnames, COMPILED) if r.mask else "")
                 except KeyError as exc:
                     raise ValueError(f"reduction {r.name!r} reads unknown name {exc}") from None
-                add(f"{bb}rv = {ex}")
+            # a call or a value that several reductions of this event read (a sector gate,
+            # a squared current) is computed once per world: the same bits, a fraction of
+            # the work at 10 kHz
+            temps, texts = _shared_subexpressions(texts, "rs")
+            for name, text in temps:
+                add(f"{bb}{name} = {text}")
+            for k, ri in enumerate(idxs):
+                r = spec.reductions[ri]
+                ex, mk = texts[2 * k], texts[2 * k + 1] or None
                 # branch-free (a masked-out sample adds 0 / keeps the maximum), so the loop
                 # over worlds vectorises
                 if r.kind == "sum":
                     add(
-                        f"{bb}ACC[{ri}, w] += (rv if {mk} else 0.0)"
+                        f"{bb}ACC[{ri}, w] += ({ex} if {mk} else 0.0)"
                         if mk
-                        else f"{bb}ACC[{ri}, w] += rv"
+                        else f"{bb}ACC[{ri}, w] += {ex}"
                     )
                 else:
+                    add(f"{bb}rv = {ex}")
                     cond = f"({mk}) and rv > ACC[{ri}, w]" if mk else f"rv > ACC[{ri}, w]"
                     add(f"{bb}ACC[{ri}, w] = rv if {cond} else ACC[{ri}, w]")
 
@@ -653,6 +664,45 @@ def generate_source(spec: KernelSpec) -> str:
     add("")
     emit_chunk("_chunk1", single_body, [])
     return "\n".join(L) + "\n"
+
+
+def _shared_subexpressions(
+    texts: list[str], prefix: str
+) -> tuple[list[tuple[str, str]], list[str]]:
+    """Temporaries for the calls, and the whole expressions, that occur more than once in
+    ``texts`` (straight-line, side-effect-free code): ``(temporaries, texts rewritten)``, the
+    temporaries in an order that computes each before its first reader.  Empty texts stay."""
+    trees = [ast.parse(t, mode="eval").body if t else None for t in texts]
+    count: dict[str, int] = {}
+    for tree in trees:
+        if tree is not None:
+            for node in ast.walk(tree):  # the whole expression, and every call in it
+                if node is tree or isinstance(node, ast.Call):
+                    key = ast.unparse(node)
+                    count[key] = count.get(key, 0) + 1
+    shared = {t for t, n in count.items() if n > 1 and not _is_atom(t)}
+    names: dict[str, str] = {}
+    temps: list[tuple[str, str]] = []
+
+    class _Sub(ast.NodeTransformer):
+        def visit(self, node: ast.AST) -> ast.AST:
+            key = ast.unparse(node) if isinstance(node, ast.expr) else None
+            node = super().visit(node)  # children first: a temporary reads earlier ones
+            if key in shared:
+                if key not in names:
+                    names[key] = f"{prefix}_{len(names)}"
+                    temps.append((names[key], ast.unparse(node)))
+                return ast.Name(id=names[key], ctx=ast.Load())
+            return node
+
+    out = [ast.unparse(_Sub().visit(tree)) if tree is not None else "" for tree in trees]
+    return temps, out
+
+
+def _is_atom(text: str) -> bool:
+    """A name, a constant or an array element: nothing to save by a temporary."""
+    node = ast.parse(text, mode="eval").body
+    return isinstance(node, (ast.Name, ast.Constant, ast.Subscript))
 
 
 # ---------------------------------------------------------------------------------------------
