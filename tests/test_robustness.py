@@ -541,3 +541,41 @@ def test_the_summary_fits_80_columns_and_keeps_each_rate_with_its_interval(refer
     intervals = re.findall(r"\(95% CI [0-9.]+% - [0-9.]+%\)", text)
     assert len(intervals) == len(reference.criteria) + 1, text  # none split across lines
     assert " ".join(text.split()) == " ".join("\n".join(reference.lines()).split())
+
+
+def test_an_abduction_summary_without_a_miss_is_strict_json_and_says_so(tmp_path):
+    # 100 of 100 agreeing runs (the overheating study): the share of misses flagged fragile is
+    # undefined; summary.json once held a NaN token there and the text printed "nan%"
+    from counterfault.experiments.robustness.results import StudyResult
+    from counterfault.io.jsonout import to_json
+    from counterfault.responsibility.criteria import Criterion
+
+    c = Criterion(("FMF1",), "winding_overheat")
+    table = pd.DataFrame(
+        {
+            "run": [0, 1],
+            "seed": [11, 12],
+            "reason": ["", ""],
+            "status": ["ok", "ok"],
+            "success": [True, True],
+            f"success[{c.key}]": [True, True],
+            f"truth[{c.key}]": [True, False],
+            f"probability[{c.key}]": [1.0, 0.0],
+            f"robust[{c.key}]": [True, True],
+            "Tw_rms_err_C": [0.1, 0.2],
+        }
+    )
+    res = StudyResult("overheating", "abduction", 0.25, 2, ("k",), (c,), 2, table)
+    from counterfault.experiments.robustness.store import _Store
+
+    class _Columns:  # what the store reads of a study before writing
+        def columns(self):
+            return []
+
+    _Store(tmp_path, _Columns()).write_json("summary.json", res.to_dict())
+    written = (tmp_path / "summary.json").read_text()
+    summary = json.loads(written, parse_constant=lambda tok: pytest.fail(f"{tok} in JSON"))
+    assert summary["abduction"]["misses"] == 0 and summary["abduction"]["misses_flagged"] is None
+    assert json.loads(to_json(res.to_dict())) == summary
+    text = res.text()
+    assert "no miss" in text and "nan" not in text.lower()

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+from counterfault.io.jsonout import to_json  # noqa: F401 (re-exported: report's JSON)
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -140,23 +141,3 @@ def write_all(ex: Explanation, out: Path) -> list[Path]:
     paths[2].write_text(to_json(ex.to_dict()) + "\n")
     paths[3].write_text(markdown(ex))
     return paths
-
-
-def _strict(obj: Any) -> Any:
-    """``obj`` with numpy scalars as Python numbers and every non-finite float as None."""
-    if hasattr(obj, "item") and not isinstance(obj, (dict, list, tuple, str)):
-        obj = obj.item()
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _strict(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_strict(v) for v in obj]
-    return obj
-
-
-def to_json(obj: Any) -> str:
-    """Indented, strict JSON (RFC 8259): numpy scalars become Python numbers and a score that
-    is undefined (NaN: no sample to average, e.g. no control tick inside the diagnostic
-    sector) becomes ``null``; no NaN or Infinity token is ever written."""
-    return json.dumps(_strict(obj), indent=2, allow_nan=False)

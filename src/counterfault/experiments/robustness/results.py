@@ -118,7 +118,7 @@ class StudyResult:
             "robust_agreement": rob_ok / rob if rob else math.nan,
             "robust_agreement_ci95": list(wilson_interval(rob_ok, rob)),
             "misses": miss,
-            "misses_flagged": miss_fr / miss if miss else math.nan,
+            "misses_flagged": miss_fr / miss if miss else None,  # no miss: nothing to flag
             "brier": se / n if n else math.nan,
             "Tw_rms_err_C_median": float(t["Tw_rms_err_C"].median()) if len(t) else math.nan,
             "Tw_rms_err_C_max": float(t["Tw_rms_err_C"].max()) if len(t) else math.nan,
@@ -173,11 +173,15 @@ class StudyResult:
         if self.mode == "abduction":
             cal = self.calibration()
             a, b = cal["robust_agreement_ci95"]
+            flagged = (
+                f"misses flagged fragile {cal['misses_flagged']:.0%} of {cal['misses']}"
+                if cal["misses"]
+                else "no miss"
+            )
             out.append(
                 f"verdict probabilities: fragile {cal['fragile_rate']:.1%} of"
                 f" {cal['verdicts']}, agreement among robust {cal['robust_agreement']:.1%}"
-                f" {_keep(f'(95% CI {a:.1%} - {b:.1%})')}, misses flagged fragile"
-                f" {cal['misses_flagged']:.0%} of {cal['misses']}, Brier {cal['brier']:.3f};"
+                f" {_keep(f'(95% CI {a:.1%} - {b:.1%})')}, {flagged}, Brier {cal['brier']:.3f};"
                 f" T_w RMS error median {cal['Tw_rms_err_C_median']:.2f} degC,"
                 f" max {cal['Tw_rms_err_C_max']:.2f} degC"
             )

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from counterfault.experiments.robustness.seeds import run_seeds
 from counterfault.experiments.robustness.study import FORMAT, _Study
+from counterfault.io.jsonout import to_json
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -170,7 +171,7 @@ class _Store:
                 " results file; refusing to overwrite it"
             )
         tmp = self.meta_path.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_text(json.dumps(want, indent=2) + "\n")
+        tmp.write_text(to_json(want) + "\n")
         os.replace(tmp, self.meta_path)
         return None
 
@@ -239,7 +240,7 @@ class _Store:
     def write_json(self, name: str, data: Mapping[str, Any]) -> None:
         path = self.dir / name
         tmp = path.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_text(json.dumps(data, indent=2) + "\n")
+        tmp.write_text(to_json(data) + "\n")
         os.replace(tmp, path)
 
 
