@@ -42,6 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     from counterfault.abduction.log import Log
     from counterfault.io.scenario import load_scenario
     from counterfault.responsibility.analysis import simulate_comparison
+    from counterfault.sim.engine import folds_by_default
 
     case = load_scenario("overheating").case()
     out: dict = {"samples": args.samples}
@@ -62,9 +63,13 @@ def main(argv: list[str] | None = None) -> int:
     t = time.perf_counter()
     plan = LogComparison.plan(case, est, args.samples)
     out["plan_s"] = time.perf_counter() - t
-    # the batch's kernel: compiled on first use, then loaded from the disk cache (a 1 s run)
+    # the batch's kernel: compiled on first use, then loaded from the disk cache (a 1 s run,
+    # with the absent faults folded as the 1200 s call will have them)
     t = time.perf_counter()
-    simulate_comparison(case, plan.worlds, replace(case.options, record_rate=None, duration=1.0))
+    full = replace(case.options, record_rate=None)
+    fold = folds_by_default(len(plan.worlds), full)
+    warm = replace(full, duration=1.0, fold_absent=fold)
+    simulate_comparison(case, plan.worlds, warm)
     out["kernel_warmup_s"] = time.perf_counter() - t
     t = time.perf_counter()
     res2 = simulate_comparison(case, plan.worlds, replace(case.options, record_rate=None))

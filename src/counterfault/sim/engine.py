@@ -280,9 +280,21 @@ def build_batch(
 
 
 #: world-steps from which a call folds its absent faults out of the step by default
-#: (``SimOptions.fold_absent``): a structure's folded kernel is compiled once per fault set,
-#: which a long run repays (a 1200 s scenario is 1.2e7 steps a world) and a short one would not
-FOLD_MIN_WORLD_STEPS = 20_000_000
+#: (``SimOptions.fold_absent``).  A folded kernel is compiled once per structure and fault set
+#: (5-15 s, then cached on disk) and saves 15-40 % of the stepping; calls of this size (several
+#: seconds of stepping: an ``explain --log`` posterior batch is 8.4e8, an abduction study run
+#: 3.8e8) repay it, while a 6-world comparison of the 1200 s scenario (7.2e7), which
+#: ``counterfault reproduce all`` runs once on a fresh machine, keeps the kernel it shares
+FOLD_MIN_WORLD_STEPS = 100_000_000
+
+
+def folds_by_default(n_worlds: int, options: SimOptions) -> bool:
+    """Whether a call of ``n_worlds`` with ``options`` folds its absent faults
+    (``options.fold_absent``, or the size rule of :data:`FOLD_MIN_WORLD_STEPS`): what a
+    warm-up needs to know to compile the kernel that the call will use."""
+    if options.fold_absent is not None:
+        return options.fold_absent
+    return n_worlds * int(round(options.duration / options.dt)) >= FOLD_MIN_WORLD_STEPS
 
 
 def absent_faults(plant: Plant, batch: Batch, t_first: float, t_end: float) -> frozenset[str]:
@@ -444,10 +456,7 @@ def simulate(
     exo_inputs = list(plant.exogenous_inputs)
     profiles = exo.profiles(plant)
     refs = exo.loop_references(plant)
-    fold = options.fold_absent
-    if fold is None:
-        fold = W_real * n_total >= FOLD_MIN_WORLD_STEPS
-    if fold:
+    if folds_by_default(W_real, options):
         t_first, t_end = k_start * dt, (k_start + n_total) * dt
         absent = absent_faults(plant, batch, t_first, t_end)
         if absent:
