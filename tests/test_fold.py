@@ -163,6 +163,14 @@ def test_the_motor_gives_the_same_bits_with_its_absent_faults_folded(motor):
     assert absent_faults(motor, batch, 0.0, 0.3) == {"FEF1", "FEF2", "FEF3", "FMF2", "FMF3", "FMF4"}
 
 
+def test_one_world_runs_its_own_function_folded_with_the_same_bits(motor):
+    # a single world takes the scalar chunk function with early-return exp and tanh
+    p = motor.defaults()
+    world = World("w", p, faults=(Fault("FEF4", 0.05 * p["k"]), Fault("FMF1", 30 * p["k_r"])))
+    a, b = _both_ways(motor, [world], exogenous=Exogenous(load=Constant(0.05)))
+    _same_bits(a, b)
+
+
 def test_the_gated_faults_and_a_parameter_slot_keep_their_bits_when_the_rest_is_folded(motor):
     # angle-ripple's pair (FEF3's gate stays), and do(J := 1.2 J) from 0.1 s in one world:
     # J then has a slot, so J_eff's reciprocal may not come from the precomputed row

@@ -589,7 +589,7 @@ def generate_source(spec: KernelSpec) -> str:
             # a call or a value that several reductions of this event read (a sector gate,
             # a squared current) is computed once per world: the same bits, a fraction of
             # the work at 10 kHz
-            temps, texts = _shared_subexpressions(texts, "rs")
+            temps, texts = _shared_subexpressions(texts, f"rs{col}")  # names unique per event
             for name, text in temps:
                 add(f"{bb}{name} = {text}")
             for k, ri in enumerate(idxs):
