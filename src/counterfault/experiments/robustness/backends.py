@@ -140,17 +140,19 @@ def _dask(
         if client is None:
             import logging
 
-            # its workers' warnings (a task cancelled by Ctrl-C, a slow shutdown) are noise;
-            # Ctrl-C reaches the whole foreground process group, and a worker process that
-            # sees it prints asyncio's traceback: started with SIGINT ignored (inherited by
-            # the nannies and their workers), only the driver handles it, closing the cluster
+            # its workers' log lines (a task cancelled by Ctrl-C; a heartbeat that finds the
+            # scheduler gone while the cluster closes, logged as an ERROR with a traceback on
+            # a slow machine) are noise: a task's own exception reaches the driver through its
+            # future. Ctrl-C reaches the whole foreground process group, and a worker process
+            # that sees it prints asyncio's traceback: started with SIGINT ignored (inherited
+            # by the nannies and their workers), only the driver handles it, closing the cluster
             with _ctrl_c_ignored():
                 cluster = LocalCluster(
                     n_workers=workers,
                     threads_per_worker=1,
                     processes=True,
                     dashboard_address=None,
-                    silence_logs=logging.ERROR,
+                    silence_logs=logging.CRITICAL,
                 )
             client = Client(cluster)
         tag = study.digest()[:16]
