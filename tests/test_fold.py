@@ -210,3 +210,14 @@ def test_a_negative_zero_magnitude_is_not_absent(motor):
     worlds = [World("w", p, faults=(Fault("FMF4", -0.0),))]
     batch = build_batch(motor, worlds, Exogenous(), SimOptions(duration=1.0))
     assert "FMF4" not in absent_faults(motor, batch, 0.0, 1.0)
+
+
+def test_folding_is_the_default_only_for_calls_that_repay_a_compile():
+    from counterfault.sim.engine import FOLD_MIN_WORLD_STEPS, folds_by_default
+
+    long = SimOptions(duration=1200.0)  # 1.2e7 steps a world
+    assert FOLD_MIN_WORLD_STEPS == 100_000_000
+    assert not folds_by_default(6, long)  # a comparison: keeps the kernel it shares
+    assert folds_by_default(32, long) and folds_by_default(70, long)  # a study run, explain --log
+    assert folds_by_default(1, SimOptions(duration=1.0, fold_absent=True))
+    assert not folds_by_default(10**6, SimOptions(duration=1200.0, fold_absent=False))
