@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     simulate_comparison(case, plan.worlds, warm)
     out["kernel_warmup_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    res2 = simulate_comparison(case, plan.worlds, replace(case.options, record_rate=None))
+    res2 = simulate_comparison(case, plan.worlds, full)
     out["worlds"] = len(plan.worlds)
     out["simulate_worlds_s"] = time.perf_counter() - t
     t = time.perf_counter()

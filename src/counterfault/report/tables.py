@@ -6,7 +6,7 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from counterfault.io.jsonout import to_json  # noqa: F401 (re-exported: report's JSON)
+from counterfault.io.jsonout import to_json
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
