@@ -229,3 +229,42 @@ def test_threads_and_chunking_change_no_bit(plant, nominal):
     finally:
         numba.set_num_threads(threads)
     assert np.array_equal(one.records, closed_loop(plant, worlds, duration=0.3, chunk=16).records)
+
+
+def test_fault_windows_open_and_close_at_the_first_step_at_or_past_each_edge(plant, nominal):
+    # The kernel re-reads a fault's window only at steps that reach some world's next window
+    # edge (codegen: FE, t_edge).  Every world here has its own edges, several fall inside one
+    # block (blocks of 100 steps), one on a step, one between steps, one on a block's first
+    # step; FEF2 (1 V) changes di/dt in the step it acts, so a world's current leaves its
+    # reference world's exactly one record (one step) after the first step the fault acts in.
+    # The step k acts iff start <= k dt < end, with k dt computed as the kernel computes it.
+    dt, n = 1e-4, 600
+    t = np.arange(n) * dt
+    edges = [
+        (0.0123, math.inf),  # on a step (up to rounding: the test computes it as the kernel)
+        (0.01235, math.inf),  # between two steps
+        (0.02, math.inf),  # the first step of a block
+        (0.0123, 0.0124),  # open for about one step
+        (0.0, 0.00251),  # from the start
+        (0.0301, 0.0302),
+        (0.04, 0.04005),  # shorter than a step: acts in the step at 0.04 only if 0.04 >= start
+    ]
+    worlds = [World("none", nominal)]
+    for i, (a, b) in enumerate(edges):
+        worlds.append(World(f"w{i}", nominal, faults=(Fault("FEF2", 1.0, start=a, end=b),)))
+        worlds.append(World(f"open{i}", nominal, faults=(Fault("FEF2", 1.0, start=a),)))
+    res = closed_loop(plant, worlds, duration=n * dt, record=1 / dt, block_seconds=0.01)
+    i_none = res.channel("i_a", "none")
+
+    def first_difference(x, y):
+        d = np.flatnonzero(x != y)
+        return int(d[0]) if d.size else None
+
+    for i, (a, b) in enumerate(edges):
+        acts = np.flatnonzero((t >= a) & (t < b))
+        i_w, i_open = res.channel("i_a", f"w{i}"), res.channel("i_a", f"open{i}")
+        assert first_difference(i_w, i_none) == acts[0] + 1, (a, b)
+        assert first_difference(i_open, i_none) == acts[0] + 1, a
+        if math.isfinite(b):
+            # the closed window acts no more from the first step at or past its end
+            assert first_difference(i_w, i_open) == acts[-1] + 2, (a, b)

@@ -76,3 +76,19 @@ def test_reductions_of_one_event_compute_a_shared_gate_or_value_once():
         ("t_2", "fabs(Y[1, w])"),
     ]
     assert out == ["t_0", "t_1 > 0.5", "t_2", "t_1 < 0.5", "1.0", "", "t_0", "t_2"]
+
+
+def test_masked_reductions_and_fault_windows_leave_no_branch_in_the_step_loops(plant):
+    # A short-circuit `and` inside a loop over worlds is a branch, which kept a whole loop
+    # scalar (the masked maximum of |i| at 10 kHz); and the fault windows are tested only at
+    # the steps that reach an edge (FE), not in the RK4 loop.
+    from counterfault.plants.dc_motor_symptoms import REDUCTIONS
+    from counterfault.sim.codegen import KernelSpec, generate_source
+
+    params = ("diag_theta0", "diag_delta", "sat_level", "Tw_lim", "Th_lim")
+    src = generate_source(KernelSpec(plant, reductions=REDUCTIONS, symptom_params=params))
+    acc = [ln for ln in src.splitlines() if ln.lstrip().startswith("ACC[")]
+    masked = [ln for ln in acc if "rv if" in ln and "&" in ln]
+    assert len(masked) >= 2 and not any(" and " in ln or " or " in ln for ln in acc)
+    assert "FT0[" not in "".join(ln for ln in src.splitlines() if ln.lstrip().startswith("f_"))
+    assert src.count("FE[i, w] = FM[i, w] if (t >= lo and t < hi) else 0.0") == 2  # 2 chunk fns

@@ -41,7 +41,7 @@ from counterfault.sim.fold import fold_lines
 from counterfault.sim.mathfn import COMPILED, REFERENCE, host_has_avx512
 from counterfault.sim.saturation import SATURABLE, saturate_lines
 
-KERNEL_FORMAT = 9  # bump when the generated layout changes (mathfn changes are hashed in)
+KERNEL_FORMAT = 11  # bump when the generated layout changes (mathfn changes are hashed in)
 
 #: Expression functions of the one-world chunk function: the same bits, with early returns.
 SCALAR = {**COMPILED, "exp": "fexp_b", "tanh": "ftanh_b"}
@@ -376,8 +376,10 @@ def generate_source(spec: KernelSpec) -> str:
     prologue: list[str] = []
     for n in p.parameter_names:
         prologue.append(f"p_{n} = P[{pidx[n]}, w]")
+    # effective fault magnitudes: FE holds FM where the window is open at t, else 0.0; the
+    # chunk rewrites it only at a step that reaches a window edge (see emit_chunk)
     for i, f in enumerate(p.fault_ids):
-        prologue.append(f"f_{f} = FM[{i}, w] if (t >= FT0[{i}, w] and t < FT1[{i}, w]) else 0.0")
+        prologue.append(f"f_{f} = FE[{i}, w]")
     for j, sl in enumerate(spec.slots):
         prologue.append(f"o_{j} = t >= OT0[{j}, w] and t < OT1[{j}, w]")
         prologue.append(f"v_{j} = OV[{j}, w]")
@@ -474,6 +476,15 @@ def generate_source(spec: KernelSpec) -> str:
             add(f"{IND}for w in range(uwa, uwb):")
             for i, n in enumerate(const_params):
                 add(f"{IND * 2}RP[{i}, w] = 1.0 / P[{pidx[n]}, w]")
+        nf = len(p.fault_ids)
+        if nf:
+            # FE[i, w] = FM[i, w] if FT0[i, w] <= t < FT1[i, w] else 0.0, the same expression
+            # as before, evaluated only at steps where t reaches the next window edge of any
+            # world (t_edge): t never decreases, so no test changes its value in between and
+            # the step reads the bits it would have computed (1 load instead of 3 loads, 2
+            # comparisons and a select per fault, world and step)
+            add(f"{IND}FE = np.empty(({nf}, X.shape[1]))")
+            add(f"{IND}t_edge = -math.inf")
         if sat_bodies:
             add(f"{IND}XN = np.empty_like(X)  # a saturated variant's new states")
         for i in range(len(sat_bodies)):
@@ -489,6 +500,16 @@ def generate_source(spec: KernelSpec) -> str:
         b = IND * 2
         bb = b + IND * 2
         add(f"{b}t = (k0 + kk) * dt")
+        if nf:
+            add(f"{b}if t >= t_edge:")
+            add(f"{b}{IND}t_edge = math.inf")
+            add(f"{b}{IND}for i in range({nf}):")
+            add(f"{b}{IND * 2}for w in range(uwa, uwb):")
+            add(f"{bb}{IND}lo = FT0[i, w]")
+            add(f"{bb}{IND}hi = FT1[i, w]")
+            add(f"{bb}{IND}FE[i, w] = FM[i, w] if (t >= lo and t < hi) else 0.0")
+            add(f"{bb}{IND}t_edge = lo if (lo > t and lo < t_edge) else t_edge")
+            add(f"{bb}{IND}t_edge = hi if (hi > t and hi < t_edge) else t_edge")
         add(f"{b}jc = j{ctrl_col} - 1 if c{ctrl_col} != 0 else j{ctrl_col}")
         for n in exo_inputs:
             add(f"{b}e_{n} = EXO[{exo_inputs.index(n)}, kk]")
@@ -604,8 +625,11 @@ def generate_source(spec: KernelSpec) -> str:
                         else f"{bb}ACC[{ri}, w] += {ex}"
                     )
                 else:
+                    # `&`, not `and`: a short-circuit `and` is a branch inside the loop, which
+                    # kept the whole loop over worlds scalar (a masked maximum of |i| at 10 kHz
+                    # cost 9 of 45 ns per world-step); `&` of two booleans selects the same
                     add(f"{bb}rv = {ex}")
-                    cond = f"({mk}) and rv > ACC[{ri}, w]" if mk else f"rv > ACC[{ri}, w]"
+                    cond = f"(({mk}) != 0) & (rv > ACC[{ri}, w])" if mk else f"rv > ACC[{ri}, w]"
                     add(f"{bb}ACC[{ri}, w] = rv if {cond} else ACC[{ri}, w]")
 
         # decimated recording

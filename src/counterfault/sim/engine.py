@@ -318,6 +318,10 @@ def _layout(n_worlds: int, max_chunk: int) -> tuple[int, int]:
     its lane, so they change nothing and are dropped from the result.  Chunks handed to
     different threads hold at least 16 worlds: with fewer, the threads write the same cache
     lines of the state arrays at every step (false sharing) and two threads run slower than one.
+    One thread still takes a large batch in chunks of at most ``max_chunk`` worlds, one after
+    the other: a chunk's rows of the ~40 arrays a step reads then stay in the L1 cache (the
+    256-world attribution batch: 37 ns per world-step in one chunk, 28.5 in chunks of 64,
+    docs/performance.md).
     """
     import numba
 
@@ -326,8 +330,10 @@ def _layout(n_worlds: int, max_chunk: int) -> tuple[int, int]:
     lanes = vector_lanes()
     padded = -(-n_worlds // lanes) * lanes
     threads = max(1, numba.get_num_threads())
-    if padded < 2 * MIN_PARALLEL_CHUNK or threads == 1:
+    if padded < 2 * MIN_PARALLEL_CHUNK:
         return padded, max(padded, max_chunk)
+    if threads == 1:
+        return padded, min(padded, max(lanes, max_chunk // lanes * lanes))
     per_thread = -(-padded // threads)
     chunk = max(MIN_PARALLEL_CHUNK, min(max_chunk, -(-per_thread // lanes) * lanes))
     return padded, chunk
