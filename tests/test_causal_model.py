@@ -268,3 +268,31 @@ def test_fault_windows_open_and_close_at_the_first_step_at_or_past_each_edge(pla
         if math.isfinite(b):
             # the closed window acts no more from the first step at or past its end
             assert first_difference(i_w, i_open) == acts[-1] + 2, (a, b)
+
+
+def test_chunks_are_whole_cache_lines_of_aligned_rows_and_cover_the_batch(monkeypatch):
+    # false sharing: two threads writing one cache line at every step (docs/performance.md)
+    import numba
+
+    from counterfault.sim.engine import MIN_PARALLEL_CHUNK, _layout, _line_aligned
+
+    for shape in [(5, 72), (19, 256), (1, 8), (3, 3)]:
+        a = _line_aligned(np.arange(math.prod(shape), dtype=float).reshape(shape))
+        assert a.ctypes.data % 64 == 0 and a.flags.c_contiguous
+        assert np.array_equal(a, np.arange(math.prod(shape), dtype=float).reshape(shape))
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs 2 numba threads")
+    threads = numba.get_num_threads()
+    numba.set_num_threads(2)
+    try:
+        for n in (33, 40, 70, 72, 100, 256, 257, 1000):
+            for max_chunk in (16, 32, 64):
+                padded, edges = _layout(n, max_chunk)
+                sizes = np.diff(edges)
+                assert edges[0] == 0 and edges[-1] == padded >= n
+                assert np.all(sizes % 8 == 0) and np.all(sizes >= MIN_PARALLEL_CHUNK)
+                assert sizes.max() <= max(max_chunk, 16) + 8  # as equal as whole lines allow
+                half = np.searchsorted(edges, padded / 2)
+                assert abs(edges[half] - padded / 2) <= max(sizes)  # the threads' shares
+    finally:
+        numba.set_num_threads(threads)

@@ -41,7 +41,7 @@ from counterfault.sim.fold import fold_lines
 from counterfault.sim.mathfn import COMPILED, REFERENCE, host_has_avx512
 from counterfault.sim.saturation import SATURABLE, saturate_lines
 
-KERNEL_FORMAT = 11  # bump when the generated layout changes (mathfn changes are hashed in)
+KERNEL_FORMAT = 12  # bump when the generated layout changes (mathfn changes are hashed in)
 
 #: Expression functions of the one-world chunk function: the same bits, with early returns.
 SCALAR = {**COMPILED, "exp": "fexp_b", "tanh": "ftanh_b"}
@@ -452,11 +452,9 @@ def generate_source(spec: KernelSpec) -> str:
         " ACC, REC, SP, CP, DIV, k0, n, dt, rec_j0"
     )
     add('@njit(cache=True, parallel=True, nogil=True, error_model="numpy")')
-    add(f"def advance({args}, chunk):")
-    add(f"{IND}W = X.shape[1]")
-    add(f"{IND}nchunk = (W + chunk - 1) // chunk")
-    add(f"{IND}for c in prange(nchunk):")
-    add(f"{IND * 2}_chunk({args}, c * chunk, min(W, c * chunk + chunk))")
+    add(f"def advance({args}, edges):")
+    add(f"{IND}for c in prange(edges.shape[0] - 1):")
+    add(f"{IND * 2}_chunk({args}, edges[c], edges[c + 1])")
     add("")
     add("")
 

@@ -111,7 +111,7 @@ class SimOptions:
     allow_unstable: bool = False
     hold: frozenset[str] = frozenset()
     t0: float = 0.0
-    chunk: int = 64
+    chunk: int = 32
     block_seconds: float = 1.0
     saturated_variant: bool = True
     fold_absent: bool | None = None
@@ -309,34 +309,64 @@ def absent_faults(plant: Plant, batch: Batch, t_first: float, t_end: float) -> f
 MIN_PARALLEL_CHUNK = 16
 
 
-def _layout(n_worlds: int, max_chunk: int) -> tuple[int, int]:
-    """(padded world count, chunk size): whole vectors only, parallel only where it pays.
+def _layout(n_worlds: int, max_chunk: int) -> tuple[int, np.ndarray]:
+    """(padded world count, chunk edges): whole vectors only, parallel only where it pays.
 
     A batch of 6 worlds would otherwise run 4 in the vector loop and 2 in its slow scalar
     remainder (with 4 lanes); padded to whole vectors (``vector_lanes()``) it runs as full
     vectors only.  Padding worlds are copies of the last one; a world's bits do not depend on
-    its lane, so they change nothing and are dropped from the result.  Chunks handed to
-    different threads hold at least 16 worlds: with fewer, the threads write the same cache
-    lines of the state arrays at every step (false sharing) and two threads run slower than one.
-    One thread still takes a large batch in chunks of at most ``max_chunk`` worlds, one after
-    the other: a chunk's rows of the ~40 arrays a step reads then stay in the L1 cache (the
-    256-world attribution batch: 37 ns per world-step in one chunk, 28.5 in chunks of 64,
-    docs/performance.md).
+    its lane, so they change nothing and are dropped from the result.  Chunk ``c`` holds worlds
+    ``edges[c]:edges[c + 1]``.  Chunks handed to different threads hold at least 16 worlds and
+    whole cache lines (8 doubles) of rows that start on a line (:func:`_line_aligned`):
+    otherwise the threads write the same cache lines of the state arrays at every step (false
+    sharing) and two threads run slower than one.  Each thread's share is cut into chunks of at
+    most ``max_chunk`` worlds (as equal as whole lines allow), and one thread too takes a large
+    batch in such chunks, one after the other: a chunk's rows of the ~40 arrays a step reads
+    then stay in the L1 cache, which two threads on one core share (docs/performance.md).
     """
     import numba
 
     if n_worlds <= 1:
-        return n_worlds, max(1, max_chunk)
+        return n_worlds, np.array([0, n_worlds], dtype=np.int64)
     lanes = vector_lanes()
     padded = -(-n_worlds // lanes) * lanes
     threads = max(1, numba.get_num_threads())
     if padded < 2 * MIN_PARALLEL_CHUNK:
-        return padded, max(padded, max_chunk)
+        return padded, np.array([0, padded], dtype=np.int64)
     if threads == 1:
-        return padded, min(padded, max(lanes, max_chunk // lanes * lanes))
-    per_thread = -(-padded // threads)
-    chunk = max(MIN_PARALLEL_CHUNK, min(max_chunk, -(-per_thread // lanes) * lanes))
-    return padded, chunk
+        step = max(lanes, max_chunk // lanes * lanes)
+        return padded, np.array(sorted({*range(0, padded, step), padded}), dtype=np.int64)
+    # threads: every chunk whole cache lines wide (the rows start on one: _line_aligned)
+    g = max(lanes, CACHE_LINE // 8)
+    padded = -(-n_worlds // g) * g
+    units = padded // g
+    per_thread = -(-units // threads) * g
+    pieces = threads * -(-per_thread // max(g, max_chunk))
+    pieces = max(1, min(pieces, units // (MIN_PARALLEL_CHUNK // g)))
+    sizes = [units // pieces + (1 if k < units % pieces else 0) for k in range(pieces)]
+    return padded, np.concatenate([[0], np.cumsum(sizes) * g]).astype(np.int64)
+
+
+#: bytes of a cache line: the per-world arrays the kernel writes start on one
+CACHE_LINE = 64
+
+
+def _line_aligned(a: np.ndarray) -> np.ndarray:
+    """A C-contiguous float64 copy of ``a`` whose data start on a cache line.
+
+    Chunks of worlds on different threads write neighbouring columns of the same rows (states,
+    measurements, commands, reductions) at every step.  Where a row's data do not start on a
+    cache line (numpy aligns to 16 bytes), the line at a chunk boundary holds worlds of two
+    threads and bounces between their caches at every write: the 70-world batch of
+    ``explain --log`` in two chunks of 40 ran 1.8x slower than on one thread.  With the rows
+    aligned and chunk boundaries on whole lines (:func:`_layout`), no line is shared.
+    """
+    n = a.size
+    buf = np.empty(n + CACHE_LINE // 8)
+    off = (-buf.ctypes.data % CACHE_LINE) // 8
+    out = buf[off : off + n].reshape(a.shape)
+    out[...] = a
+    return out
 
 
 def _pad(batch: Batch, width: int) -> None:
@@ -409,7 +439,7 @@ def simulate(
     sp = dict(symptom_params or {})
     batch = build_batch(plant, worlds, exo, options, reductions, list(sp))
     W_real = len(worlds)
-    W, chunk = _layout(W_real, options.chunk)
+    W, edges = _layout(W_real, options.chunk)
     if W > W_real:
         _pad(batch, W)
     ngroups = int(batch.grp.max()) + 1
@@ -455,9 +485,11 @@ def simulate(
     check_memory(W, len(channels), n_rec)  # before allocating: refused with the figures
     REC = np.zeros((W, len(channels), n_rec)) if rec_div else np.zeros((W, len(channels), 1))
     nl = len(plant.loops)
-    Y = np.zeros((len(sens), W))
-    U = np.zeros((nl, W))
-    CI = np.zeros((nl, W))
+    Y = _line_aligned(np.zeros((len(sens), W)))
+    U = _line_aligned(np.zeros((nl, W)))
+    CI = _line_aligned(np.zeros((nl, W)))
+    batch.X = _line_aligned(batch.X)
+    acc = _line_aligned(acc)
     nz_len = block // min(divs)
     exo_inputs = list(plant.exogenous_inputs)
     profiles = exo.profiles(plant)
@@ -469,7 +501,7 @@ def simulate(
             batch.spec = dataclasses.replace(batch.spec, absent=absent)
     mod = kernel(batch.spec)
     # one chunk: call it directly, without a thread pool whose idle threads would spin
-    single = W <= chunk
+    single = len(edges) == 2
     ols = [c.voltage if isinstance(c, OpenLoop) else None for c in ctrls]
 
     def inputs(done: int) -> tuple[np.ndarray, ...]:
@@ -555,7 +587,7 @@ def simulate(
             elif single:
                 mod._chunk(*args, 0, W)
             else:
-                mod.advance(*args, chunk)
+                mod.advance(*args, edges)
             done += n
             j0 = rec_j
             if rec_div:
