@@ -322,7 +322,8 @@ def _layout(n_worlds: int, max_chunk: int) -> tuple[int, np.ndarray]:
     sharing) and two threads run slower than one.  Each thread's share is cut into chunks of at
     most ``max_chunk`` worlds (as equal as whole lines allow), and one thread too takes a large
     batch in such chunks, one after the other: a chunk's rows of the ~40 arrays a step reads
-    then stay in the L1 cache, which two threads on one core share (docs/performance.md).
+    then stay in the L1 cache (chunks of 32 measured faster than 64 with two threads,
+    docs/performance.md).
     """
     import numba
 
