@@ -270,7 +270,7 @@ def test_fault_windows_open_and_close_at_the_first_step_at_or_past_each_edge(pla
             assert first_difference(i_w, i_open) == acts[-1] + 2, (a, b)
 
 
-def test_chunks_are_whole_cache_lines_of_aligned_rows_and_cover_the_batch(monkeypatch):
+def test_chunks_are_whole_cache_lines_of_aligned_rows_and_cover_the_batch():
     # false sharing: two threads writing one cache line at every step (docs/performance.md)
     import numba
 
