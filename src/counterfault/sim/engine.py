@@ -336,7 +336,7 @@ def _layout(n_worlds: int, max_chunk: int) -> tuple[int, np.ndarray]:
         return padded, np.array([0, padded], dtype=np.int64)
     if threads == 1:
         step = max(lanes, max_chunk // lanes * lanes)
-        return padded, np.array(sorted({*range(0, padded, step), padded}), dtype=np.int64)
+        return padded, np.append(np.arange(0, padded, step, dtype=np.int64), padded)
     # threads: every chunk whole cache lines wide (the rows start on one: _line_aligned)
     g = max(lanes, CACHE_LINE // 8)
     padded = -(-n_worlds // g) * g
