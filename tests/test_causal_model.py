@@ -1,5 +1,6 @@
 """The causal layer: derived graph, interventions as data, bit-identity where it must hold."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -155,6 +156,27 @@ def test_worlds_of_one_group_share_noise_and_other_groups_do_not(plant, nominal)
     ]
     res = closed_loop(plant, worlds, seeds=(1, 2))
     assert same(res, 0, 1) and not same(res, 0, 2)
+
+
+def test_a_worlds_bits_do_not_depend_on_how_many_noise_groups_its_batch_has(plant, nominal):
+    # The kernel reads a world's noise sample as a broadcast with one noise group, a select
+    # with two and a gather with more (codegen.sensor_block): three code paths that must give
+    # the same bits.  Nine worlds (a whole vector and a remainder on any lane width) that
+    # differ in R0, simulated with seed 5 as the only group, then beside 9 and 18 more worlds
+    # of other groups (where they are group 1 of 2, and group 2 of 3).
+    base = [World(f"w{i}", dict(nominal, R0=nominal["R0"] * (1 + 0.01 * i))) for i in range(9)]
+
+    def grouped(g):
+        return [dataclasses.replace(w, name=f"{w.name}/{g}", group=g) for w in base]
+
+    one = closed_loop(plant, base, seeds=(5,))
+    two = closed_loop(plant, grouped(0) + grouped(1), seeds=(6, 5))
+    three = closed_loop(plant, grouped(0) + grouped(1) + grouped(2), seeds=(6, 7, 5))
+    for i in range(9):
+        assert np.array_equal(one.records[i], two.records[9 + i])
+        assert np.array_equal(one.records[i], three.records[18 + i])
+        assert np.array_equal(two.records[i], three.records[i])
+    assert not np.array_equal(one.records[0], two.records[0])  # another seed, other noise
 
 
 def test_a_run_can_start_from_any_state_and_time(plant, nominal):

@@ -41,7 +41,7 @@ from counterfault.sim.fold import fold_lines
 from counterfault.sim.mathfn import COMPILED, REFERENCE, host_has_avx512
 from counterfault.sim.saturation import SATURABLE, saturate_lines
 
-KERNEL_FORMAT = 12  # bump when the generated layout changes (mathfn changes are hashed in)
+KERNEL_FORMAT = 13  # bump when the generated layout changes (mathfn changes are hashed in)
 
 #: Expression functions of the one-world chunk function: the same bits, with early returns.
 SCALAR = {**COMPILED, "exp": "fexp_b", "tanh": "ftanh_b"}
@@ -520,18 +520,38 @@ def generate_source(spec: KernelSpec) -> str:
                 v = f"U[{loop_of[s_.signal]}, w]"
             else:
                 v = f"e_{s_.signal}"
-            noise = f"SENS[{si}, 0] * NZ[grp[w], {si}, j{si}]"
-            # the quantiser's switch is the same for every world: tested once, outside the loops
+            # The noise sample of world w is that of its group, NZ[grp[w], ...]: a gather,
+            # which kept these loops (two of them at 10 kHz for the motor) from vectorising
+            # well (4.5 of 27 ns per world-step, 256 worlds).  With one group the sample is
+            # the same for every world, with two it is one of two: the product is taken once,
+            # outside the loop, and the sum is the same double (same bits).
+            one = f"SENS[{si}, 0] * NZ[0, {si}, j{si}]"
+            two = f"SENS[{si}, 0] * NZ[1, {si}, j{si}]"
+            variants = (
+                ("NZ.shape[0] == 1", [f"nz0 = {one}"], "nz0"),
+                (
+                    "NZ.shape[0] == 2",
+                    [f"nz0 = {one}", f"nz1 = {two}"],
+                    "(nz1 if grp[w] != 0 else nz0)",
+                ),
+                ("", [], f"SENS[{si}, 0] * NZ[grp[w], {si}, j{si}]"),
+            )
             add(f"{b}if c{si} == 0:")
             add(f"{b}{IND}q = SENS[{si}, 1]")
             add(f"{b}{IND}qo = SENS[{si}, 2]")
-            add(f"{b}{IND}if q > 0.0:")
-            add(f"{b}{IND * 2}for w in range(uwa, uwb):")
-            add(f"{bb}{IND}v = qo + q * math.floor(({v} - qo) / q)")
-            add(f"{bb}{IND}Y[{si}, w] = v + {noise}")
-            add(f"{b}{IND}else:")
-            add(f"{b}{IND * 2}for w in range(uwa, uwb):")
-            add(f"{bb}{IND}Y[{si}, w] = {v} + {noise}")
+            for k, (cond, pre, noise) in enumerate(variants):
+                add(f"{b}{IND}{'if' if k == 0 else 'elif'} {cond}:" if cond else f"{b}{IND}else:")
+                c = b + IND * 2
+                for line in pre:
+                    add(f"{c}{line}")
+                # the quantiser's switch is the same for every world: tested outside the loops
+                add(f"{c}if q > 0.0:")
+                add(f"{c}{IND}for w in range(uwa, uwb):")
+                add(f"{c}{IND * 2}v = qo + q * math.floor(({v} - qo) / q)")
+                add(f"{c}{IND * 2}Y[{si}, w] = v + {noise}")
+                add(f"{c}else:")
+                add(f"{c}{IND}for w in range(uwa, uwb):")
+                add(f"{c}{IND * 2}Y[{si}, w] = {v} + {noise}")
 
         # do(x := c) on a state acts before anything reads the state in this step
         state_slots = [(j, sl) for j, sl in enumerate(spec.slots) if sl.kind == "state"]
