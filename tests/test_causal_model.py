@@ -179,6 +179,19 @@ def test_a_worlds_bits_do_not_depend_on_how_many_noise_groups_its_batch_has(plan
     assert not np.array_equal(one.records[0], two.records[0])  # another seed, other noise
 
 
+def test_a_worlds_bits_do_not_depend_on_the_block_length(plant, nominal):
+    # the kernel steps a block per call (state, counters and noise streams carry over): blocks
+    # of 0.05 s (10 calls), 0.13 s (the last one short) and the default (one call) agree
+    worlds = [World(f"w{i}", dict(nominal, R0=nominal["R0"] * (1 + 0.02 * i))) for i in range(9)]
+    runs = [closed_loop(plant, worlds, block_seconds=b) for b in (0.05, 0.13, None)]
+    for r in runs[1:]:
+        assert np.array_equal(runs[0].records, r.records)
+        for name in plant.state_names:
+            assert np.array_equal(runs[0].final_state[name], r.final_state[name])
+    with pytest.raises(ValueError, match="block_seconds"):
+        SimOptions(duration=1.0, block_seconds=0.0)
+
+
 def test_a_run_can_start_from_any_state_and_time(plant, nominal):
     full = closed_loop(plant, [World("w", nominal)], duration=1.0, record=None)
     mid = closed_loop(plant, [World("w", nominal)], duration=0.5, record=None)

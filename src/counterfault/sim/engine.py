@@ -2,9 +2,9 @@
 
 Exogenous inputs (reference, load, ambient, measurement noise) are produced here once per block
 and handed to every world of the batch: worlds provably share them because there is only one
-copy.  The run advances in blocks (about a second of simulated time), which bounds memory
-(noise and inputs for one block only), gives progress, and lets a run start from any state and
-any time.
+copy.  The run advances in blocks (1-30 s of simulated time, ~4e6 world-steps), which bounds
+memory (noise and inputs for one block only), gives progress, and lets a run start from any
+state and any time.
 """
 
 from __future__ import annotations
@@ -94,6 +94,10 @@ class SimOptions:
     ``record_rate`` [Hz] stores true states, inputs and measurements (None: store nothing,
     only the streamed reductions).  ``hold`` names algebraic variables evaluated once per step
     instead of at each RK4 stage.  ``t0`` [s] is the start time (a run may start anywhere).
+    ``block_seconds`` [s] is the simulated time the kernel steps per call (inputs and noise are
+    made a block at a time, progress is reported after each); None (default) picks it from
+    the batch: about :data:`BLOCK_WORLD_STEPS` world-steps a block, and at least 1 s of
+    simulated time and at most 30 s.  The bits do not depend on it.
     ``saturated_variant`` lets the kernel try each step with exp() at +0 and tanh() at +-1
     first where every argument is past its saturation (x < -708, |x| >= 19.1), then with
     tanh() alone, falling back to the full step otherwise: a speed-up only, the bits are the
@@ -112,7 +116,7 @@ class SimOptions:
     hold: frozenset[str] = frozenset()
     t0: float = 0.0
     chunk: int = 32
-    block_seconds: float = 1.0
+    block_seconds: float | None = None
     saturated_variant: bool = True
     fold_absent: bool | None = None
 
@@ -126,6 +130,12 @@ class SimOptions:
         ):
             raise ValueError(
                 f"record_rate must be a finite number > 0 Hz (or None), got {self.record_rate!r}"
+            )
+        if self.block_seconds is not None and not (
+            math.isfinite(self.block_seconds) and self.block_seconds > 0
+        ):
+            raise ValueError(
+                f"block_seconds must be a finite number > 0 s (or None), got {self.block_seconds!r}"
             )
         if not (math.isfinite(self.t0) and self.t0 >= 0):
             raise ValueError(f"t0 must be a finite number >= 0 s, got {self.t0!r}")
@@ -277,6 +287,13 @@ def build_batch(
     # no parameter holds -0.0 (a kernel with absent faults folded relies on it: sim.fold)
     P += 0.0
     return Batch(spec, X, P, FM, FT0, FT1, OV, OT0, OT1, grp, stiffest)
+
+
+#: world-steps a block holds by default (``SimOptions.block_seconds``): each block costs
+#: ~0.7 ms of Python around the kernel call (its inputs checked, its states checked, the
+#: call dispatched), which is 30 % of a one-world block of 1 s and 8 % of a 32-world one;
+#: 4e6 world-steps are ~0.1 s of stepping, and a 1200 s run reports progress 40 times or more
+BLOCK_WORLD_STEPS = 4_000_000
 
 
 #: world-steps from which a call folds its absent faults out of the step by default
@@ -463,7 +480,10 @@ def simulate(
     # blocks' inputs are in memory at once when the next one is made ahead)
     per_step_noise = ngroups * len(sens) * 8
     max_steps = max(lcm, int(32e6 / per_step_noise) // lcm * lcm)
-    block = max(lcm, min(max_steps, int(round(options.block_seconds / dt)) // lcm * lcm))
+    block_s = options.block_seconds
+    if block_s is None:
+        block_s = min(30.0, max(1.0, BLOCK_WORLD_STEPS / W * dt))
+    block = max(lcm, min(max_steps, int(round(block_s / dt)) // lcm * lcm))
 
     noms = dict(nominal) if nominal is not None else dict(worlds[0].parameters)
     CP = np.ascontiguousarray(

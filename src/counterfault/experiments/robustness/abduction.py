@@ -39,9 +39,11 @@ def abduction_row(runner: Any, i: int, seed: int, drawn: Mapping[str, float]) ->
     ]
     analyst_seed = int((seed + 0x5EED) % (2**63))
     try:
-        res_log = simulate_comparison(
-            case, [real], replace(case.options, record_rate=LOG_RATE), [seed]
-        )
+        # folded (the faults the scenario leaves out do not enter the step): the same
+        # bits, ~20 % less stepping for the one world (overheating); its kernel, compiled once
+        # per machine and cached, serves every run (one run alone would not repay the compile)
+        log_options = replace(case.options, record_rate=LOG_RATE, fold_absent=True)
+        res_log = simulate_comparison(case, [real], log_options, [seed])
         log = Log.from_result(res_log, 0)
         true_Tw = res_log.channel("T_w", 0)
         t_rec = res_log.time
