@@ -29,6 +29,7 @@ import os
 import re
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -116,8 +117,11 @@ def main() -> None:
         eight = AttributionSetup.from_scenario(load(tmp, args.duration, True))
         two_sc = load(tmp, args.duration, False)
         two = AttributionSetup.from_scenario(two_sc)
-        # warm-up: every batch shape once, 2 s (compiles or loads the kernels)
-        attribute(AttributionSetup.from_scenario(load(tmp, 2.0, True)))
+        # warm-up: every batch shape once, 2 s (compiles or loads the kernels); the 1200 s
+        # table folds (a long call) and so splits into batches compiled without the faults
+        # they lack (coalitions.split_faults): the warm-up folds too, to compile those
+        warm8 = AttributionSetup.from_scenario(load(tmp, 2.0, True))
+        attribute(replace(warm8, options=replace(warm8.options, fold_absent=True)))
         explain(load(tmp, 2.0, False), record_rate=None)
         warm2 = AttributionSetup.from_scenario(load(tmp, 2.0, False))
         latest_preventing_removals(warm2, [("FMF1", "winding_overheat")], resolution_s=1.0)

@@ -351,3 +351,73 @@ def test_the_default_search_grid_is_the_same_on_every_machine(oh, monkeypatch):
     (rt,) = latest_preventing_removals(setup, [("FMF1", "winding_overheat")]).values()
     ref = a.removal_times[("FMF1", "winding_overheat")]
     assert (rt.latest_s, rt.failing_s, rt.worlds) == (ref.latest_s, ref.failing_s, 8 * rt.rounds)
+
+
+EIGHT_FAULTS = """
+[[faults]]
+id = "FEF1"
+relative = 0.05
+
+[[faults]]
+id = "FEF2"
+magnitude = 0.2
+
+[[faults]]
+id = "FEF3"
+magnitude = 0.5
+theta0 = 0.0
+delta_deg = 10.0
+
+[[faults]]
+id = "FMF2"
+relative = 0.2
+
+[[faults]]
+id = "FMF3"
+relative = 0.1
+
+[[faults]]
+id = "FMF4"
+magnitude = 0.005
+theta0 = 0.0
+delta_deg = 10.0
+"""
+
+
+def test_a_long_table_of_eight_faults_splits_on_the_two_angular_gates(tmp_path):
+    # FEF3 and FMF4 each put an angular gate into every RK4 stage (12 calls over the step and
+    # its two saturated variants); the other faults no call of a math function (FMF3 a
+    # division: 2, under the threshold of one per stage).  Nothing is compiled here.
+    text = builtin_path("overheating").read_text()
+    text = text.replace("\n[analysis]", EIGHT_FAULTS + "\n[analysis]", 1)
+    p = tmp_path / "eight.toml"
+    p.write_text(text)
+    setup = AttributionSetup.from_scenario(load_scenario(p))
+    fs = setup.candidates(None)
+    assert len(fs) == 8
+    assert coalitions_mod.split_faults(setup, fs) == ("FEF3", "FMF4")
+    # a short run does not fold by default, so it is not split; nor are two faults
+    short = replace(setup, options=replace(setup.options, duration=2.0))
+    assert coalitions_mod.split_faults(short, fs) == ()
+    assert coalitions_mod.split_faults(setup, ("FEF4", "FMF1")) == ()
+
+
+def test_a_table_split_into_folded_batches_is_the_table_of_one_batch(oh, monkeypatch):
+    # the split (each batch compiled without the faults it lacks) changes no score's bits
+    setup, a = oh
+    monkeypatch.setattr(coalitions_mod, "split_faults", lambda s, fs: ("FEF4",))
+    runs = []
+    real_run = AttributionSetup.run
+
+    def counting(self, worlds, progress=None):
+        runs.append([w.name for w in worlds])
+        return real_run(self, worlds, progress)
+
+    monkeypatch.setattr(AttributionSetup, "run", counting)
+    split = coalition_table(setup)
+    assert sorted(map(len, runs)) == [2, 2] and all(
+        ("FEF4" in n) == ("FEF4" in ns[0]) for ns in runs for n in ns
+    )
+    for c in a.table.coalitions:
+        assert split[c.present].scores == c.scores
+        assert split[c.present].events == c.events

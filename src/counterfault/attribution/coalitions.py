@@ -3,8 +3,10 @@
 For candidate faults ``F`` (the factual world's active faults by default) the table holds the
 ``2^|F|`` worlds in which exactly a subset ``S`` of ``F`` is present and the rest is removed,
 ``do(F_i = 0)`` for ``i`` not in ``S`` (faults outside ``F`` stay as in the factual world).  All
-worlds run in one batch of :func:`counterfault.sim.engine.simulate`, sharing initial state,
-inputs and measurement noise, with the controller recomputed in each; scores and events come
+worlds run in one batch of :func:`counterfault.sim.engine.simulate` (or, for long runs of many
+faults, a few batches, each compiled without the costly faults it lacks: :func:`split_faults`),
+sharing initial state, inputs and measurement noise, with the controller recomputed in each;
+scores and events come
 from the plant's symptom set, as in :func:`counterfault.responsibility.analysis
 .explain`.  The world with every candidate present *is* the factual world, bit for bit.
 """
@@ -12,8 +14,10 @@ from the plant's symptom set, as in :func:`counterfault.responsibility.analysis
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
@@ -22,7 +26,13 @@ from counterfault.control.controller import Controller
 from counterfault.scm.interventions import World
 from counterfault.scm.model import Plant
 from counterfault.sensors.measurement import SensorConfig
-from counterfault.sim.engine import Exogenous, SimOptions, simulate
+from counterfault.sim.engine import (
+    Exogenous,
+    SimOptions,
+    build_batch,
+    folds_by_default,
+    simulate,
+)
 from counterfault.sim.result import BatchResult
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -210,19 +220,103 @@ def coalition_worlds(factual: World, faults: Sequence[str]) -> list[World]:
     return out
 
 
+#: the table splits its batch only into sub-batches of at least this many worlds (a batch of
+#: 64 runs at the per-world-step cost of 256; small batches cost up to ~3x more)
+MIN_SUB_BATCH = 64
+
+#: a fault is split on only where folding it out removes at least this many calls of math
+#: functions and divisions from the generated step (:func:`~counterfault.sim.codegen
+#: .fold_savings`): one per RK4 stage
+MIN_FOLD_SAVINGS = 4
+
+
+def split_faults(setup: AttributionSetup, faults: Sequence[str]) -> tuple[str, ...]:
+    """The candidate faults on whose presence the table's batch is split (at most two).
+
+    A fault present in some world of a batch keeps its terms in every world's step; the
+    worlds of the table in which it is absent can run folded, without them.  Splitting the
+    ``2^n`` coalitions on the presence of ``k`` faults gives ``2^k`` batches of ``2^(n-k)``
+    worlds, each compiled without the split faults it lacks.  Only where the table folds by
+    default (a long call: :func:`~counterfault.sim.engine.folds_by_default`), on the faults
+    whose folding saves most (:data:`MIN_FOLD_SAVINGS`), and while each batch keeps
+    :data:`MIN_SUB_BATCH` worlds.  For the motor's eight faults: FEF3 and FMF4 (an angular
+    gate at every RK4 stage each), four batches of 64.
+    """
+    from counterfault.sim.codegen import fold_savings
+
+    n = len(faults)
+    k_max = min(2, n - int(math.log2(MIN_SUB_BATCH)))
+    if k_max < 1 or not folds_by_default(2**n, setup.options):
+        return ()
+    options = replace(setup.options, check_stability=False)
+    batch = build_batch(
+        setup.plant,
+        [setup.factual],
+        setup.exogenous,
+        options,
+        setup.plant.symptoms.reductions(),
+        list(setup.plant.symptoms.symptom_params(setup.settings)),
+    )
+    gain = fold_savings(batch.spec, faults)
+    ranked = sorted((f for f in faults if gain[f] >= MIN_FOLD_SAVINGS), key=lambda f: -gain[f])
+    return tuple(ranked[:k_max])
+
+
 def coalition_table(
     setup: AttributionSetup,
     faults: Sequence[str] | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> CoalitionTable:
-    """Simulate every subset of the candidate faults present, as one batch."""
+    """Simulate every subset of the candidate faults present.
+
+    The worlds run as one batch, or as 2-4 batches split on the presence of the faults of
+    :func:`split_faults`, each folded and, with more than one numba thread, run side by side
+    on one thread each (the costliest first).  Every batch shares the same inputs and noise
+    streams and a world's bits do not depend on its batch, so the table is the same either
+    way (tested); only the time differs."""
+    import numba
+
     fs = setup.candidates(faults)
     worlds = coalition_worlds(setup.factual, fs)
+    on = split_faults(setup, fs)
+    parts: dict[tuple[bool, ...], list[int]] = {}
+    for w, s in enumerate(subsets(fs)):
+        parts.setdefault(tuple(f in s for f in on), []).append(w)
+    # the batches with more of the split faults present cost more: those start first
+    order = sorted(parts, key=lambda key: -sum(key))
+    setup_k = replace(setup, options=replace(setup.options, fold_absent=True)) if on else setup
+    threads = min(numba.get_num_threads(), len(order))
+    lock = threading.Lock()
+    done = dict.fromkeys(order, 0)
+
+    def run(key: tuple[bool, ...]) -> tuple[list[tuple[dict, dict]], float]:
+        if threads > 1:
+            numba.set_num_threads(1)  # this thread's setting: its batch runs on it alone
+
+        def step(d: int, total: int) -> None:
+            with lock:
+                done[key] = d
+                if progress is not None:
+                    progress(sum(done.values()), len(order) * total)
+
+        idx = parts[key]
+        res = setup_k.run([worlds[i] for i in idx], step)
+        return [setup.outcome(res, j) for j in range(len(idx))], res.dt
+
     t0 = time.perf_counter()
-    res = setup.run(worlds, progress)
+    if threads > 1:
+        with ThreadPoolExecutor(threads, "counterfault-coalitions") as pool:
+            outs = dict(zip(order, pool.map(run, order), strict=True))
+    else:
+        outs = {key: run(key) for key in order}
     wall = time.perf_counter() - t0
+    results: dict[int, tuple[dict[str, float], dict[str, bool]]] = {}
+    for key, (rows_k, _) in outs.items():
+        for i, r in zip(parts[key], rows_k, strict=True):
+            results[i] = r
+    dt = outs[order[0]][1]  # every batch steps the same dt
     rows = []
     for w, (world, s) in enumerate(zip(worlds, subsets(fs), strict=True)):
-        sc, ev = setup.outcome(res, w)
+        sc, ev = results[w]
         rows.append(Coalition(s, world.name, sc, ev))
-    return CoalitionTable(fs, tuple(rows), res.dt, wall)
+    return CoalitionTable(fs, tuple(rows), dt, wall)

@@ -29,8 +29,8 @@ import importlib.util
 import os
 import sys
 import textwrap
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import ModuleType
 
@@ -706,6 +706,37 @@ def generate_source(spec: KernelSpec) -> str:
     add("")
     emit_chunk("_chunk1", single_body, [])
     return "\n".join(L) + "\n"
+
+
+#: compiled math functions that cost about an instruction (not counted by fold_savings)
+_CHEAP_CALLS = frozenset({"fma", "fabs", "fmin", "fmax"})
+
+
+def fold_savings(spec: KernelSpec, faults: Sequence[str]) -> dict[str, int]:
+    """For each fault, how much folding it out of the step (``spec.absent``) removes from the
+    vector kernel: the calls of compiled math functions (an angular gate, exp, tanh, ...)
+    and the divisions that leave its generated source, over the step and its saturated
+    variants.  A measure of work, not of time: for the motor, FEF3 and FMF4 each take out
+    an angular gate at every RK4 stage (12 calls; folding either saves ~11 % of a
+    world-step, docs/performance.md), FMF3 a division (2), the other faults nothing."""
+    import re
+
+    from counterfault.sim import mathfn
+
+    call = re.compile(r"\b([A-Za-z_]\w*)\(")
+
+    def cost(s: KernelSpec) -> int:
+        src = generate_source(s)
+        body = src[src.index("def _chunk(") : src.index("def _chunk1(")]
+        calls = sum(
+            1
+            for m in call.finditer(body)
+            if m.group(1) not in _CHEAP_CALLS and hasattr(mathfn, m.group(1))
+        )
+        return calls + body.count(" / ")
+
+    base = cost(spec)
+    return {f: base - cost(replace(spec, absent=spec.absent | {f})) for f in faults}
 
 
 def _shared_subexpressions(
