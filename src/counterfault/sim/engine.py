@@ -2,7 +2,7 @@
 
 Exogenous inputs (reference, load, ambient, measurement noise) are produced here once per block
 and handed to every world of the batch: worlds provably share them because there is only one
-copy.  The run advances in blocks (1-30 s of simulated time, ~4e6 world-steps), which bounds
+copy.  The run advances in blocks (1-5 s of simulated time, ~4e6 world-steps), which bounds
 memory (noise and inputs for one block only), gives progress, and lets a run start from any
 state and any time.
 """
@@ -97,7 +97,7 @@ class SimOptions:
     ``block_seconds`` [s] is the simulated time the kernel steps per call (inputs and noise are
     made a block at a time, progress is reported after each); None (default) picks it from
     the batch: about :data:`BLOCK_WORLD_STEPS` world-steps a block, and at least 1 s of
-    simulated time and at most 30 s.  The bits do not depend on it.
+    simulated time and at most 5 s.  The bits do not depend on it.
     ``saturated_variant`` lets the kernel try each step with exp() at +0 and tanh() at +-1
     first where every argument is past its saturation (x < -708, |x| >= 19.1), then with
     tanh() alone, falling back to the full step otherwise: a speed-up only, the bits are the
@@ -292,7 +292,8 @@ def build_batch(
 #: world-steps a block holds by default (``SimOptions.block_seconds``): each block costs
 #: ~0.7 ms of Python around the kernel call (its inputs checked, its states checked, the
 #: call dispatched), which is 30 % of a one-world block of 1 s and 8 % of a 32-world one;
-#: 4e6 world-steps are ~0.1 s of stepping, and a 1200 s run reports progress 40 times or more
+#: 4e6 world-steps are ~0.1 s of stepping.  At most 5 s: the inputs of two blocks are in memory
+#: at once (~3 MB each for one noise group at 5 s), and a 1200 s run reports progress 240 times
 BLOCK_WORLD_STEPS = 4_000_000
 
 
@@ -482,7 +483,7 @@ def simulate(
     max_steps = max(lcm, int(32e6 / per_step_noise) // lcm * lcm)
     block_s = options.block_seconds
     if block_s is None:
-        block_s = min(30.0, max(1.0, BLOCK_WORLD_STEPS / W * dt))
+        block_s = min(5.0, max(1.0, BLOCK_WORLD_STEPS / W * dt))
     block = max(lcm, min(max_steps, int(round(block_s / dt)) // lcm * lcm))
 
     noms = dict(nominal) if nominal is not None else dict(worlds[0].parameters)
