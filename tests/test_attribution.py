@@ -385,9 +385,8 @@ delta_deg = 10.0
 
 
 def test_a_long_table_of_eight_faults_splits_on_the_two_angular_gates(tmp_path):
-    # FEF3 and FMF4 each put an angular gate into every RK4 stage (12 calls over the step and
-    # its two saturated variants); the other faults no call of a math function (FMF3 a
-    # division: 2, under the threshold of one per stage).  Nothing is compiled here.
+    # FEF3 and FMF4 each put an angular gate into every RK4 stage (4 calls of the step); the
+    # other faults no call of a math function.  Nothing is compiled here.
     text = builtin_path("overheating").read_text()
     text = text.replace("\n[analysis]", EIGHT_FAULTS + "\n[analysis]", 1)
     p = tmp_path / "eight.toml"

@@ -240,7 +240,8 @@ def split_faults(setup: AttributionSetup, faults: Sequence[str]) -> tuple[str, .
     default (a long call: :func:`~counterfault.sim.engine.folds_by_default`), on the faults
     whose folding saves most (:data:`MIN_FOLD_SAVINGS`), and while each batch keeps
     :data:`MIN_SUB_BATCH` worlds.  For the motor's eight faults: FEF3 and FMF4 (an angular
-    gate at every RK4 stage each), four batches of 64.
+    gate at every RK4 stage each), four batches of 64.  The decision generates the step's
+    source once per candidate and once more (0.1-0.3 s each here, nothing compiled).
     """
     from counterfault.sim.codegen import fold_savings
 

@@ -715,10 +715,11 @@ _CHEAP_CALLS = frozenset({"fma", "fabs", "fmin", "fmax"})
 def fold_savings(spec: KernelSpec, faults: Sequence[str]) -> dict[str, int]:
     """For each fault, how much folding it out of the step (``spec.absent``) removes from the
     vector kernel: the calls of compiled math functions (an angular gate, exp, tanh, ...)
-    and the divisions that leave its generated source, over the step and its saturated
-    variants.  A measure of work, not of time: for the motor, FEF3 and FMF4 each take out
-    an angular gate at every RK4 stage (12 calls; folding either saves ~11 % of a
-    world-step, docs/performance.md), FMF3 a division (2), the other faults nothing."""
+    and the divisions that leave its generated source, counted in the plain step (the
+    saturated variants repeat it; without them a source is generated in half the time).  A
+    measure of work, not of time: for the motor, FEF3 and FMF4 each take out an angular
+    gate at every RK4 stage (4 calls; folding either saves ~11 % of a world-step,
+    docs/performance.md), the other faults nothing."""
     import re
 
     from counterfault.sim import mathfn
@@ -735,8 +736,9 @@ def fold_savings(spec: KernelSpec, faults: Sequence[str]) -> dict[str, int]:
         )
         return calls + body.count(" / ")
 
-    base = cost(spec)
-    return {f: base - cost(replace(spec, absent=spec.absent | {f})) for f in faults}
+    plain = replace(spec, saturated_variant=False)
+    base = cost(plain)
+    return {f: base - cost(replace(plain, absent=plain.absent | {f})) for f in faults}
 
 
 def _shared_subexpressions(
