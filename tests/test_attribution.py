@@ -9,6 +9,7 @@ fault alone does.  The full 1200 s runs are behind ``slow``.
 import json
 import math
 import re
+import threading
 from dataclasses import replace
 
 import pytest
@@ -420,3 +421,29 @@ def test_a_table_split_into_folded_batches_is_the_table_of_one_batch(oh, monkeyp
     for c in a.table.coalitions:
         assert split[c.present].scores == c.scores
         assert split[c.present].events == c.events
+
+
+def test_an_error_in_one_batch_of_a_split_table_is_raised_and_stops_the_others(oh, monkeypatch):
+    setup, _ = oh
+    monkeypatch.setattr(coalitions_mod, "split_faults", lambda s, fs: ("FEF4",))
+    real_run = AttributionSetup.run
+    steps_after_error = []
+    failed = threading.Event()
+
+    def run(self, worlds, progress=None):
+        if any("FEF4" in w.name for w in worlds):
+            failed.set()
+            raise ValueError("this batch fails")
+
+        def counting(done, total):
+            if failed.is_set():
+                steps_after_error.append(done)
+            progress(done, total)
+
+        return real_run(self, worlds, counting)
+
+    monkeypatch.setattr(AttributionSetup, "run", run)
+    with pytest.raises(ValueError, match="this batch fails"):
+        coalition_table(setup)
+    # the other batch stopped at the first block it finished after the error
+    assert len(steps_after_error) <= 1

@@ -263,6 +263,10 @@ def split_faults(setup: AttributionSetup, faults: Sequence[str]) -> tuple[str, .
     return tuple(ranked[:k_max])
 
 
+class _Stopped(Exception):
+    """A batch of the table stopped because another one failed or the caller was interrupted."""
+
+
 def coalition_table(
     setup: AttributionSetup,
     faults: Sequence[str] | None = None,
@@ -289,12 +293,15 @@ def coalition_table(
     threads = min(numba.get_num_threads(), len(order))
     lock = threading.Lock()
     done = dict.fromkeys(order, 0)
+    stop = threading.Event()  # set when the caller is interrupted: the batches end at a block
 
     def run(key: tuple[bool, ...]) -> tuple[list[tuple[dict, dict]], float]:
         if threads > 1:
             numba.set_num_threads(1)  # this thread's setting: its batch runs on it alone
 
         def step(d: int, total: int) -> None:
+            if stop.is_set():
+                raise _Stopped
             with lock:
                 done[key] = d
                 if progress is not None:
@@ -307,7 +314,14 @@ def coalition_table(
     t0 = time.perf_counter()
     if threads > 1:
         with ThreadPoolExecutor(threads, "counterfault-coalitions") as pool:
-            outs = dict(zip(order, pool.map(run, order), strict=True))
+            futures = [pool.submit(run, key) for key in order]
+            try:
+                outs = {key: f.result() for key, f in zip(order, futures, strict=True)}
+            except BaseException:  # an error or Ctrl-C: the other batches stop at their next block
+                stop.set()
+                for f in futures:
+                    f.cancel()
+                raise
     else:
         outs = {key: run(key) for key in order}
     wall = time.perf_counter() - t0
