@@ -468,8 +468,17 @@ def _start_study(tmp_path, *extra: str):
 
     src = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "src")
     env = dict(os.environ, PYTHONPATH=src + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    cmd = [sys.executable, "-m", "counterfault.cli", "robustness", "angle-ripple"]
-    cmd += ["--runs", "60", "--workers", "2", "--out", str(tmp_path / "s"), *extra]
+    args = ["robustness", "angle-ripple"]
+    args += ["--runs", "60", "--workers", "2", "--out", str(tmp_path / "s"), *extra]
+    # as from an interactive shell: Ctrl-C handled by Python's default handler, even where
+    # the test itself runs with SIGINT ignored (a shell's background job, `cmd &`, inherits
+    # SIG_IGN, and so would the study, which would then never see the signal)
+    boot = (
+        "import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler);"
+        f" sys.argv = ['counterfault'] + {args!r};"
+        " runpy.run_module('counterfault.cli', run_name='__main__')"
+    )
+    cmd = [sys.executable, "-c", boot]
     proc = subprocess.Popen(
         cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
     )
