@@ -522,14 +522,13 @@ def simulate(
         if absent:
             batch.spec = dataclasses.replace(batch.spec, absent=absent)
     mod = kernel(batch.spec)
-    # one chunk: call it directly, without a thread pool whose idle threads would spin
-    single = len(edges) == 2
-    # one thread: its chunks are called from here, one after the other, without a parallel
-    # region, so that several simulate() calls may run at once on threads of their own
-    # (numba.set_num_threads(1) in each: attribution.coalitions) whatever the threading layer
+    # One chunk, or one thread: the chunks are called from here, one after the other, without
+    # a parallel region (no thread pool whose idle threads would spin), so that several
+    # simulate() calls may run at once on threads of their own (numba.set_num_threads(1) in
+    # each: attribution.coalitions) whatever the threading layer
     import numba
 
-    one_thread = numba.get_num_threads() == 1
+    in_turn = len(edges) == 2 or numba.get_num_threads() == 1
     spans = [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
     ols = [c.voltage if isinstance(c, OpenLoop) else None for c in ctrls]
 
@@ -613,9 +612,7 @@ def simulate(
             )
             if W == 1:
                 mod._chunk1(*args, 0, W)  # scalar code with early returns, same bits
-            elif single:
-                mod._chunk(*args, 0, W)
-            elif one_thread:
+            elif in_turn:
                 for a, b in spans:
                     mod._chunk(*args, a, b)
             else:
