@@ -192,6 +192,33 @@ def test_a_worlds_bits_do_not_depend_on_the_block_length(plant, nominal):
         SimOptions(duration=1.0, block_seconds=0.0)
 
 
+def test_recording_only_the_first_worlds_changes_no_bit(plant, nominal):
+    # record_worlds=k records worlds 0..k-1 (the kernel writes the rows below REC.shape[0]):
+    # their records, and every world's reductions and final state, are those of a call that
+    # records all; a world left out is refused by name, not read from another row
+    worlds = [World(f"w{i}", dict(nominal, R0=nominal["R0"] * (1 + 0.02 * i))) for i in range(11)]
+    full = closed_loop(plant, worlds, block_seconds=0.1)
+    for k in (0, 1, 3):
+        part = simulate(
+            plant,
+            worlds,
+            controller=PIController(),
+            exogenous=Exogenous(reference=Sine(1.0, 1.0), load=Constant(0.05)),
+            options=SimOptions(duration=0.5, record_rate=1000.0, block_seconds=0.1),
+            record_worlds=k,
+        )
+        assert part.records.shape == (k,) + full.records.shape[1:]
+        assert np.array_equal(part.records, full.records[:k])
+        for name in plant.state_names:
+            assert np.array_equal(part.final_state[name], full.final_state[name])
+        assert (k == 0 or part.recorded(k - 1)) and not part.recorded(k)
+        with pytest.raises(ValueError, match=f"world 'w{k}' was not recorded"):
+            part.channel("T_w", k)
+    for bad in (-1, 12, 1.5, True):
+        with pytest.raises(ValueError, match="record_worlds must be an integer in"):
+            simulate(plant, worlds[:11], options=SimOptions(duration=0.01), record_worlds=bad)
+
+
 def test_a_run_can_start_from_any_state_and_time(plant, nominal):
     full = closed_loop(plant, [World("w", nominal)], duration=1.0, record=None)
     mid = closed_loop(plant, [World("w", nominal)], duration=0.5, record=None)

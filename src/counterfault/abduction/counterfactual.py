@@ -97,11 +97,16 @@ class LogExplanation:
 
 
 def _sub(res: Any, idx: list[int]) -> Any:
-    """A view of a batch result restricted to some worlds (same inputs, same noise)."""
+    """A view of a batch result restricted to some worlds (same inputs, same noise); the
+    records of those that lead ``idx`` and were recorded (a call may record its first worlds
+    only: they stay the first)."""
+    m = 0
+    while m < len(idx) and res.recorded(idx[m]):
+        m += 1
     return replace(
         res,
         worlds=tuple(res.worlds[i] for i in idx),
-        records=None if res.records is None else res.records[idx],
+        records=None if res.records is None else res.records[idx[:m]],
         reductions={k: v[idx] for k, v in res.reductions.items()},
         final_state={k: v[idx] for k, v in res.final_state.items()},
         controller_state={k: v[idx] for k, v in res.controller_state.items()},

@@ -196,9 +196,11 @@ def simulate_comparison(
     options: SimOptions | None = None,
     seeds: Sequence[int] | None = None,
     progress: Callable[[int, int], None] | None = None,
+    record_worlds: int | None = None,
 ) -> BatchResult:
     """Simulate comparison worlds together, with the case's controller, inputs, sensors and
-    the symptom reductions (the one place explain() and the robustness studies share)."""
+    the symptom reductions (the one place explain() and the robustness studies share);
+    ``record_worlds``: record only the first worlds (:func:`counterfault.sim.engine.simulate`)."""
     return simulate(
         case.plant,
         worlds,
@@ -211,13 +213,14 @@ def simulate_comparison(
         symptom_params=case.plant.symptoms.symptom_params(case.settings),
         nominal=case.nominal,
         progress=progress,
+        record_worlds=record_worlds,
     )
 
 
 def _identical(res: BatchResult, a: int, b: int) -> bool:
     same = all(np.array_equal(v[a], v[b]) for v in res.reductions.values())
     same &= all(np.array_equal(v[a], v[b]) for v in res.final_state.values())
-    if res.records is not None:
+    if res.recorded(a) and res.recorded(b):
         same &= bool(np.array_equal(res.records[a], res.records[b]))
     return bool(same)
 

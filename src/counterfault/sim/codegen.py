@@ -41,7 +41,7 @@ from counterfault.sim.fold import fold_lines
 from counterfault.sim.mathfn import COMPILED, REFERENCE, host_has_avx512
 from counterfault.sim.saturation import SATURABLE, saturate_lines
 
-KERNEL_FORMAT = 13  # bump when the generated layout changes (mathfn changes are hashed in)
+KERNEL_FORMAT = 14  # bump when the generated layout changes (mathfn changes are hashed in)
 
 #: Expression functions of the one-world chunk function: the same bits, with early returns.
 SCALAR = {**COMPILED, "exp": "fexp_b", "tanh": "ftanh_b"}
@@ -653,7 +653,8 @@ def generate_source(spec: KernelSpec) -> str:
         # decimated recording
         add(f"{b}if DIV[{rec_col}] > 0 and c{rec_col} == 0:")
         add(f"{b}{IND}jr = rec_j0 + j{rec_col}")
-        add(f"{b}{IND}for w in range(uwa, uwb):")
+        # the recorded worlds are the first REC.shape[0] (engine.simulate: record_worlds)
+        add(f"{b}{IND}for w in range(uwa, min(uwb, uint64(REC.shape[0]))):")
         col = 0
         for n in p.state_names:
             add(f"{bb}REC[w, {col}, jr] = X[{sidx[n]}, w]")

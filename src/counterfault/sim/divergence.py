@@ -40,7 +40,8 @@ def check_block(
     """Raise :class:`NonFiniteStateError` if a state (rows of ``X``, one column per world; the
     first ``len(worlds)`` columns are the real worlds) or a controller value is not finite at
     the end of the block that ran over ``span`` = (from, to) [s].  The block's ``records``
-    (worlds x channels x samples, at ``record_times``), if any, tell when it happened first."""
+    (recorded worlds x channels x samples, at ``record_times``: the first worlds, or all), if
+    any, tell when it happened first."""
     n = len(worlds)
     ok = np.isfinite(X[:, :n]).all(axis=0)
     for v in controller.values():  # one value per world, or one row per loop
@@ -50,7 +51,7 @@ def check_block(
         return
     c = int(np.flatnonzero(~ok)[0])
     first = None
-    if records is not None and record_times is not None and records.size:
+    if records is not None and record_times is not None and records.size and c < len(records):
         bad = ~np.isfinite(records[c]).all(axis=0)
         if bad.any():
             first = float(record_times[int(np.argmax(bad))])

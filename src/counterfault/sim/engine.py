@@ -444,13 +444,16 @@ def simulate(
     symptom_params: Mapping[str, float] | None = None,
     nominal: Mapping[str, float] | None = None,
     progress: Callable[[int, int], None] | None = None,
+    record_worlds: int | None = None,
 ) -> BatchResult:
     """Simulate ``worlds`` together; they share exogenous inputs and noise (per group).
 
     ``controller`` closes every loop of the plant, or one controller per loop (in
     ``plant.loops`` order).  ``nominal`` are the controller's design parameters (feed-forward
     gains); by default the first world's.  ``seeds[g]`` seeds noise group ``g``.
-    ``progress(done, total)`` is called after each block with step counts.
+    ``progress(done, total)`` is called after each block with step counts.  With
+    ``options.record_rate`` set, the first ``record_worlds`` worlds are recorded (default:
+    all); the others cost no memory for it, and their bits are the same either way.
     """
     ctrls = _controllers(plant, controller)
     exo = exogenous if exogenous is not None else Exogenous()
@@ -458,6 +461,17 @@ def simulate(
     sp = dict(symptom_params or {})
     batch = build_batch(plant, worlds, exo, options, reductions, list(sp))
     W_real = len(worlds)
+    n_recw = W_real if record_worlds is None else record_worlds
+    if (
+        isinstance(n_recw, bool)
+        or not isinstance(n_recw, (int, np.integer))
+        or not 0 <= n_recw <= W_real
+    ):
+        raise ValueError(
+            f"record_worlds must be an integer in [0, {W_real}] (the number of worlds),"
+            f" got {record_worlds!r}"
+        )
+    n_recw = int(n_recw)
     W, edges = _layout(W_real, options.chunk)
     if W > W_real:
         _pad(batch, W)
@@ -504,8 +518,10 @@ def simulate(
         acc[i] = -np.inf if r.kind == "max" else 0.0
     n_rec = (n_total + rec_div - 1) // rec_div if rec_div else 0
     channels = batch.spec.record_channels
-    check_memory(W, len(channels), n_rec)  # before allocating: refused with the figures
-    REC = np.zeros((W, len(channels), n_rec)) if rec_div else np.zeros((W, len(channels), 1))
+    if rec_div:
+        check_memory(n_recw, len(channels), n_rec)  # before allocating: refused with figures
+    # the kernel records the worlds below REC.shape[0]; with nothing to record it writes none
+    REC = np.zeros((n_recw, len(channels), n_rec)) if rec_div else np.zeros((1, len(channels), 1))
     nl = len(plant.loops)
     Y = _line_aligned(np.zeros((len(sens), W)))
     U = _line_aligned(np.zeros((nl, W)))
@@ -627,7 +643,7 @@ def simulate(
                 batch.X,
                 loop_values,
                 (k0 * dt, (k0 + n) * dt),
-                REC[:W_real, :, j0:rec_j] if rec_div else None,
+                REC[:, :, j0:rec_j] if rec_div else None,
                 (k_start + rec_div * np.arange(j0, rec_j)) * dt if rec_div else None,
             )
             if progress is not None:
@@ -649,7 +665,7 @@ def simulate(
         duration=n_total * dt,
         channels=channels,
         time=rec_t,
-        records=REC[:W_real] if rec_div else None,
+        records=REC if rec_div else None,
         exogenous_channels=exo_channels,
         reference=exo.reference,
         control_divisor=ctrl_div,

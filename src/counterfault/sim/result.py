@@ -21,7 +21,9 @@ class BatchResult:
     """What one batch run produced.
 
     ``records[w, c, j]`` is channel ``channels[c]`` of world ``w`` at ``time[j]`` (SI units:
-    states, the actuators' commands, ``<sensor>_meas`` measurements as last sampled); ``shared``
+    states, the actuators' commands, ``<sensor>_meas`` measurements as last sampled), for the
+    first ``records.shape[0]`` worlds (all, unless the call recorded fewer:
+    ``simulate(record_worlds=...)``); ``shared``
     gives the exogenous inputs and ``ref`` at the same times, once for all worlds (evaluated
     from the profiles when first asked for, so a long run does not hold them);
     ``reductions[name][w]`` the streamed reductions; ``sample_counts`` how many samples each
@@ -67,31 +69,47 @@ class BatchResult:
 
     def index(self, world: str | int) -> int:
         if isinstance(world, int):
-            return world
+            n = len(self.worlds)
+            if not -n <= world < n:
+                raise KeyError(f"no world {world}: {n} worlds, indices 0..{n - 1}")
+            return world % n
         try:
             return self.names.index(world)
         except ValueError:
             raise KeyError(f"no world {world!r}; worlds: {list(self.names)}") from None
 
-    def channel(self, name: str, world: str | int = 0) -> np.ndarray:
-        """One recorded channel of one world."""
+    def recorded(self, world: str | int) -> bool:
+        """Whether ``world``'s trajectory was recorded."""
+        return self.records is not None and self.index(world) < self.records.shape[0]
+
+    def _row(self, world: str | int) -> int:
         if self.records is None:
             raise ValueError("nothing was recorded (record_rate=None)")
+        w = self.index(world)
+        if w >= self.records.shape[0]:
+            n = self.records.shape[0]
+            raise ValueError(
+                f"world {self.names[w]!r} was not recorded: the call recorded its first {n}"
+                f" world(s), {list(self.names[:n])} (record_worlds)"
+            )
+        return w
+
+    def channel(self, name: str, world: str | int = 0) -> np.ndarray:
+        """One recorded channel of one world."""
+        w = self._row(world)
         if name in self.shared:
             return self.shared[name]
         if name not in self.channels:
             raise KeyError(
                 f"no channel {name!r}; channels: {list(self.channels) + list(self.shared)}"
             )
-        return self.records[self.index(world), self.channels.index(name)]
+        return self.records[w, self.channels.index(name)]
 
     def frame(self, world: str | int = 0) -> pd.DataFrame:
         """The recorded trajectory of one world as a DataFrame (column ``t`` in s, SI units)."""
         import pandas as pd
 
-        if self.records is None:
-            raise ValueError("nothing was recorded (record_rate=None)")
-        w = self.index(world)
+        w = self._row(world)
         data = {"t": self.time}
         for c, name in enumerate(self.channels):
             data[name] = self.records[w, c]
@@ -112,7 +130,7 @@ class BatchResult:
             "duration": self.duration,
             "final_state": self.final(w),
         }
-        if self.records is not None:
+        if self.recorded(w):
             # what the plant asks for (plant.summary: key -> (max | rms, channel, offset)),
             # and the RMS tracking error of the first loop's measured signal
             ch = set(self.channels) | set(self.shared)
