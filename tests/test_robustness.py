@@ -187,13 +187,13 @@ def test_interrupted_study_resumes_without_recomputing_or_duplicating(
         fh.write(lines[-1][:40].replace(",1,", ",2,", 1))
 
     computed: list[int] = []
-    real = rb.backends._run_batch
+    real = rb.backends._iter_batch  # what the in-process backend runs
 
     def counting(study, indices):
         computed.extend(indices)
-        return real(study, indices)
+        yield from real(study, indices)
 
-    monkeypatch.setattr(rb.backends, "_run_batch", counting)
+    monkeypatch.setattr(rb.backends, "_iter_batch", counting)
     calls = []
     res = run_study(
         ripple, 6, out=out, resume=True, batch_size=2, progress=lambda d, n: calls.append((d, n))
@@ -225,12 +225,101 @@ def test_parquet_copy_and_scenario_by_name(tmp_path, reference):
         run_study("no-such-scenario", 2)
 
 
+@pytest.fixture(scope="module")
+def ripple20():
+    """angle-ripple cut to 20 s: long enough for an estimate (at least 10 bins of 1 s)."""
+    return load_scenario("angle-ripple").model_copy(update={"duration": 20.0})
+
+
+@pytest.fixture(scope="module")
+def abduced_alone(ripple20):
+    """4 abduction runs, one batch each: every run's real motor and analyst in calls of
+    their own."""
+    return run_study(ripple20, 4, mode="abduction", samples=2, batch_size=1)
+
+
+def test_an_abduction_batch_steps_its_runs_in_turn_and_changes_no_bit(
+    ripple20, abduced_alone, monkeypatch
+):
+    # a batch of 4: call 1 the real motor of run 0; call k + 2 run k's analyst worlds with
+    # run k + 1's real motor (its log world recorded alone, two noise groups); call 5 the
+    # analyst of run 3 (5 calls, not 8), each row given out as soon as its call is scored
+    import counterfault.experiments.robustness.abduction as ab
+
+    real = ab.simulate_comparison
+    calls = []
+
+    def watched(case, worlds, options, seeds, **kw):
+        calls.append((len(seeds), kw["record_worlds"], worlds[0].name))
+        return real(case, worlds, options, seeds, **kw)
+
+    monkeypatch.setattr(ab, "simulate_comparison", watched)
+    seen = []
+    stepped = run_study(
+        ripple20, 4, mode="abduction", samples=2, progress=lambda d, n: seen.append(len(calls))
+    )
+    assert (stepped.table["status"] == "ok").all()
+    _same(stepped.table, abduced_alone.table)
+    assert [c[:2] for c in calls] == [(1, 1)] + [(2, 1)] * 3 + [(1, 0)]
+    assert all(c[2] == "true:factual" for c in calls[:4])  # the recorded world: the log
+    assert seen == [0, 2, 3, 4, 5]  # progress at 0 runs, then after each run's second call
+
+
+def test_a_failing_run_of_an_abduction_batch_fails_alone(ripple20, abduced_alone, monkeypatch):
+    # run 1's real motor fails in the call it shares with run 0's analyst: both parts are
+    # stepped again alone, so the error row is run 1's and run 0 is computed all the same;
+    # in a study worker each row goes to the driver as soon as it is ready (run 1's first)
+    import counterfault.experiments.robustness.abduction as ab
+    from counterfault.experiments.robustness.results import _table
+    from counterfault.experiments.robustness.study import _Study
+
+    t = abduced_alone.table
+    r0 = float(t["param[R0]"][1])
+    real = ab.simulate_comparison
+
+    def failing(case, worlds, *a, **kw):
+        if any(w.name == "true:factual" and w.parameters["R0"] == r0 for w in worlds):
+            raise ValueError("boom")
+        return real(case, worlds, *a, **kw)
+
+    monkeypatch.setattr(ab, "simulate_comparison", failing)
+    sent = []
+
+    class Queue:
+        put = staticmethod(sent.append)
+
+    monkeypatch.setattr(rb.runner, "_ROW_QUEUE", Queue())
+    study = _Study(
+        scenario=ripple20,
+        mode="abduction",
+        spread=0.25,
+        seed=ripple20.seed,
+        parameters=resolve_parameters(ripple20, None),
+        criteria=resolve_criteria(ripple20, None),
+        runs=3,
+        samples=2,
+    )
+    rows = rb.runner._run_batch(study, (0, 1, 2))
+    assert [r["run"] for r in rows] == [0, 1, 2]
+    assert [[r["run"] for r in chunk] for chunk in sent] == [[1], [0], [2]]
+    assert rows[1]["status"] == "error" and rows[1]["reason"] == "simulation refused: boom"
+    got = _table(study, [rows[0], rows[2]])
+    _same(got, t.iloc[[0, 2]].reset_index(drop=True))
+
+
 def test_auto_batch_size():
     assert rb.auto_batch_size(100, 2) == 13  # 8 batches: 4 per worker
     assert rb.auto_batch_size(100, 1) == 25
     assert rb.auto_batch_size(10, 2) == 5  # both workers get a batch
     assert rb.auto_batch_size(1000, 2) == rb.MAX_BATCH
     assert rb.auto_batch_size(1, 4) == 1
+    # the automatic batches of a study differ by one run at most: two workers share them
+    sizes = [len(b) for b in rb.balanced_batches(list(range(100)), 13, workers=2)]
+    assert sizes == [13] * 4 + [12] * 4
+    assert [len(b) for b in rb.balanced_batches(list(range(20)), 8, workers=2)] == [5] * 4
+    assert [len(b) for b in rb.balanced_batches(list(range(3)), 8, workers=4)] == [1] * 3
+    assert rb.balanced_batches([4, 7, 9], 2) == [(4, 7), (9,)]
+    assert rb.balanced_batches([], 5) == []
 
 
 def test_foreign_or_damaged_results_are_refused_not_overwritten(ripple, tmp_path):

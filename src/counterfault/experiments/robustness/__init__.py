@@ -60,6 +60,7 @@ from counterfault.experiments.robustness.driver import (
     MAX_BATCH,
     MIN_BATCH,
     auto_batch_size,
+    balanced_batches,
     run_study,
 )
 from counterfault.experiments.robustness.results import (
@@ -99,6 +100,7 @@ __all__ = [
     "StudyResult",
     "auto_batch_size",
     "backends",
+    "balanced_batches",
     "draw_parameters",
     "driver",
     "load_study",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import queue
 import signal
 import threading
 import time
@@ -11,11 +12,15 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from counterfault.experiments.robustness.runner import _run_batch, _single_thread
+from counterfault.experiments.robustness import runner as _runner
+from counterfault.experiments.robustness.runner import _iter_batch, _run_batch, _single_thread
 from counterfault.experiments.robustness.study import _Study
 
 #: how often a worker looks whether the study's process is still there [s]
 WATCH_PERIOD = 0.5
+
+#: how often the driver looks for rows that workers sent ahead of their batch [s]
+ROW_POLL = 0.25
 
 
 def _watch(parent: int, period: float = WATCH_PERIOD) -> None:
@@ -48,11 +53,13 @@ def _ctrl_c_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
-def _worker_init(parent: int) -> None:
+def _worker_init(parent: int, rows: Any = None) -> None:
     """A spawned worker: one thread; Ctrl-C is the parent's to handle (it stops the workers),
-    and the worker ends with its parent."""
+    and the worker ends with its parent; ``rows``: the queue its rows go to as they are ready
+    (runner._ROW_QUEUE)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _single_thread()
+    _runner._ROW_QUEUE = rows
     _watch(parent)
 
 
@@ -62,7 +69,7 @@ def _local(study: _Study, batches: list[tuple[int, ...]]) -> Iterator[list[dict[
     before = numba.get_num_threads()
     try:
         for b in batches:
-            yield _run_batch(study, b)
+            yield from _iter_batch(study, b)
     finally:
         numba.set_num_threads(before)
 
@@ -75,9 +82,21 @@ def _processes(
 
     # spawn: forking a process whose OpenMP / numba threads are running is not safe
     ctx = multiprocessing.get_context("spawn")
+    rows = ctx.Queue()  # rows a worker sends as they are ready, before its batch is done
     ex = ProcessPoolExecutor(
-        max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),)
+        max_workers=workers,
+        mp_context=ctx,
+        initializer=_worker_init,
+        initargs=(os.getpid(), rows),
     )
+
+    def sent_ahead() -> Iterator[list[dict[str, Any]]]:
+        while True:
+            try:
+                yield rows.get_nowait()
+            except queue.Empty:
+                return
+
     finished = False
     try:
         # the workers start with Ctrl-C ignored (inherited), so that one pressed while they
@@ -85,9 +104,10 @@ def _processes(
         with _ctrl_c_ignored():
             pending = {ex.submit(_run_batch, study, b) for b in batches}  # spawns the workers
         while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            done, pending = wait(pending, timeout=ROW_POLL, return_when=FIRST_COMPLETED)
+            yield from sent_ahead()
             for f in done:
-                yield f.result()
+                yield f.result()  # the batch's rows again: the driver keeps the first
         finished = True
     finally:
         if not finished:
@@ -97,6 +117,8 @@ def _processes(
             for proc in list(getattr(ex, "_processes", {}).values()):
                 proc.terminate()
         ex.shutdown(wait=True, cancel_futures=True)
+        rows.close()
+        rows.cancel_join_thread()
 
 
 def _dask_connect(address: str, timeout: float) -> Any:

@@ -55,6 +55,24 @@ def auto_batch_size(remaining: int, workers: int) -> int:
     return max(1, min(per_worker, MAX_BATCH, want))
 
 
+def balanced_batches(todo: list[int], size: int, workers: int = 1) -> list[tuple[int, ...]]:
+    """``todo`` in batches of about ``size`` runs that ``workers`` share evenly: as many as
+    ``size`` runs each would give, rounded up to a multiple of ``workers`` (at most one per
+    run), their sizes differing by one at most.  100 runs of ~13 on two workers give
+    13,13,13,13,12,12,12,12 (batches of 13 would give one worker 52 runs, the other 48); 20
+    runs of ~8 give four of 5 (not 8,8,4: 16 runs for one worker, 4 for the other)."""
+    n = -(-len(todo) // max(1, size)) if todo else 0
+    w = max(1, workers)
+    n = min(len(todo), -(-n // w) * w)
+    q, r = divmod(len(todo), n) if n else (0, 0)
+    out, a = [], 0
+    for k in range(n):
+        b = a + q + (1 if k < r else 0)
+        out.append(tuple(todo[a:b]))
+        a = b
+    return out
+
+
 def run_study(
     scenario: Scenario | str | os.PathLike[str],
     runs: int,
@@ -84,8 +102,10 @@ def run_study(
     doc).  ``workers`` processes (``backend='processes'``; one worker computes in this process)
     or Dask workers (``'dask'``: a LocalCluster of ``workers`` single-threaded processes, or
     the scheduler at ``address``, reached within ``connect_timeout`` s, with its own
-    workers).  ``batch_size`` runs are stepped together per simulate() call (default
-    :func:`auto_batch_size`); no result depends on it.  ``out`` keeps the per-run table on disk
+    workers).  ``batch_size`` runs make a batch, stepped together in one simulate() call
+    (in ``mode='abduction'``: in turn, each call one run's analyst worlds with the next run's
+    real motor); default :func:`auto_batch_size`, in :func:`balanced_batches`.  No result
+    depends on it.  ``out`` keeps the per-run table on disk
     as runs finish; ``resume`` completes a study there.  ``progress(done, total)`` is called
     with run counts.  ``criteria`` overrides the scenario's success criteria
     (:func:`resolve_criteria`).  The removal of faults inactive in the factual world (the
@@ -166,14 +186,13 @@ def run_study(
         results: dict[int, dict[str, Any]] = store.open(resume) if store is not None else {}
         resumed = len(results)
         todo = [i for i in range(runs) if i not in results]
-        # abduction runs are stepped one by one (each its own log and estimate): small batches
-        # give progress and resumable rows sooner at no cost
-        bs = batch_size or (
-            min(2, auto_batch_size(len(todo), workers))
-            if mode == "abduction"
-            else auto_batch_size(len(todo), workers)
-        )
-        batches = [tuple(todo[j : j + bs]) for j in range(0, len(todo), bs)]
+        # (an abduction batch steps its runs in turn, each engine call one run's analyst
+        # worlds with the next run's real motor: the longer the batch, the fewer calls of
+        # the real motor alone; its rows come back one by one all the same)
+        if batch_size is not None:
+            batches = [tuple(todo[j : j + batch_size]) for j in range(0, len(todo), batch_size)]
+        else:
+            batches = balanced_batches(todo, auto_batch_size(len(todo), workers), workers)
         if progress is not None:
             progress(len(results), runs)
         if batches:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import replace
 from typing import Any
 
@@ -49,16 +49,26 @@ class _Runner:
             ws += [ws[0].without(S, name="true:" + "+".join(S)) for S in self.sets]
         return ws
 
-    def batch(self, indices: Sequence[int]) -> list[dict[str, Any]]:
+    def iter_batch(self, indices: Sequence[int]) -> Iterator[list[dict[str, Any]]]:
+        """The rows of runs ``indices`` as they are ready: one at a time in an abduction
+        study (its runs are stepped in turn), all at once otherwise (one engine call)."""
         if self.study.mode == "abduction":
-            from counterfault.experiments.robustness.abduction import abduction_row
+            from counterfault.experiments.robustness.abduction import abduction_rows
 
-            out = []
+            runs = []
             for i in indices:
                 gen, seed = run_seeds(self.study.seed, i)
                 drawn = draw_parameters(self.nominal, self.study.parameters, self.study.spread, gen)
-                out.append(abduction_row(self, i, seed, drawn))
-            return out
+                runs.append((i, seed, drawn))
+            for row in abduction_rows(self, runs):
+                yield [row]
+            return
+        yield self.batch(indices)
+
+    def batch(self, indices: Sequence[int]) -> list[dict[str, Any]]:
+        if self.study.mode == "abduction":
+            done = {r["run"]: r for rows in self.iter_batch(indices) for r in rows}
+            return [done[i] for i in indices]
         rows: dict[int, dict[str, Any]] = {}
         ready: list[tuple[int, int, dict[str, float], list[World]]] = []
         for i in indices:
@@ -205,13 +215,29 @@ class _Runner:
 
 _RUNNERS: dict[str, _Runner] = {}
 
+#: where a study worker process sends each row as soon as it is ready (set by the processes
+#: backend's worker initializer; None elsewhere): the driver stores it, and counts it in the
+#: progress, before the worker's whole batch is done
+_ROW_QUEUE: Any = None
 
-def _run_batch(study: _Study, indices: tuple[int, ...]) -> list[dict[str, Any]]:
-    """The rows of runs ``indices``: a pure function of its arguments (safe to retry)."""
+
+def _iter_batch(study: _Study, indices: tuple[int, ...]) -> Iterator[list[dict[str, Any]]]:
+    """The rows of runs ``indices`` as they are ready (:meth:`_Runner.iter_batch`)."""
     _single_thread()
     key = study.digest()
     runner = _RUNNERS.get(key)
     if runner is None:
         _RUNNERS.clear()
         runner = _RUNNERS[key] = _Runner(study)
-    return runner.batch(indices)
+    yield from runner.iter_batch(indices)
+
+
+def _run_batch(study: _Study, indices: tuple[int, ...]) -> list[dict[str, Any]]:
+    """The rows of runs ``indices``: a pure function of its arguments (safe to retry).  In a
+    study worker, each row also goes to :data:`_ROW_QUEUE` as soon as it is ready."""
+    done: dict[int, dict[str, Any]] = {}
+    for rows in _iter_batch(study, indices):
+        if _ROW_QUEUE is not None and len(rows) < len(indices):
+            _ROW_QUEUE.put(rows)
+        done.update((r["run"], r) for r in rows)
+    return [done[i] for i in indices]
