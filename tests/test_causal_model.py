@@ -219,6 +219,29 @@ def test_recording_only_the_first_worlds_changes_no_bit(plant, nominal):
             simulate(plant, worlds[:11], options=SimOptions(duration=0.01), record_worlds=bad)
 
 
+def test_the_compiled_noise_is_numpys_standard_normal_stream():
+    # sensors.normal draws gen.standard_normal in numba (NumPy's ziggurat on the same bit
+    # generator): the same samples, and the same generator state after them, exactly; sizes
+    # from 1 to 10^5 drawn in pieces cover the ziggurat's wedge and tail paths (~1.2 % and
+    # ~0.03 % of samples) many times
+    from counterfault.sensors.normal import fill_standard_normal
+
+    for seed in (0, 1, 12345, 2**62 + 7):
+        a = np.random.Generator(np.random.PCG64(seed))
+        b = np.random.Generator(np.random.PCG64(seed))
+        for m in (1, 2, 7, 1000, 100_003):
+            got = np.empty(m)
+            fill_standard_normal(a, got)
+            assert np.array_equal(got, b.standard_normal(m))
+        assert a.bit_generator.state == b.bit_generator.state
+    block = np.zeros((2, 3, 10))  # a view into a block, as the engine fills it
+    fill_standard_normal(np.random.Generator(np.random.PCG64(9)), block[1, 2, :4])
+    assert np.array_equal(
+        block[1, 2, :4], np.random.Generator(np.random.PCG64(9)).standard_normal(4)
+    )
+    assert not block[1, 2, 4:].any() and not block[0].any()
+
+
 def test_a_run_can_start_from_any_state_and_time(plant, nominal):
     full = closed_loop(plant, [World("w", nominal)], duration=1.0, record=None)
     mid = closed_loop(plant, [World("w", nominal)], duration=0.5, record=None)

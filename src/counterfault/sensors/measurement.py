@@ -78,9 +78,12 @@ class NoiseStreams:
         self.n_sensors = n_sensors
 
     def block(self, counts: Sequence[int], out: np.ndarray) -> np.ndarray:
-        """Fill ``out[g, s, :counts[s]]`` with the next samples of each stream."""
+        """Fill ``out[g, s, :counts[s]]`` with the next samples of each stream (those of
+        ``gen.standard_normal``, drawn in compiled code: :mod:`counterfault.sensors.normal`)."""
+        from counterfault.sensors.normal import fill_standard_normal
+
         for g, gens in enumerate(self._gens):
             for s, gen in enumerate(gens):
                 if counts[s]:
-                    gen.standard_normal(counts[s], out=out[g, s, : counts[s]])
+                    fill_standard_normal(gen, out[g, s, : counts[s]])
         return out
