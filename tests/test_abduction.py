@@ -71,6 +71,34 @@ def estimate(case, logged):
     return abduce(case, logged[1])
 
 
+def test_the_compiled_bin_means_are_those_of_numpys_bincount():
+    # the motor's features bin 1.2 million samples a channel a dozen times; the compiled
+    # binning adds each bin's samples in their order, as np.bincount does: the same doubles
+    # (samples before t0, past the last bin and on bin edges included)
+    from counterfault.plants.dc_motor_abduction import _bin_mean, _held_index
+
+    rng = np.random.default_rng(4)
+    for n, m, t0, B in ((12, 1000, 0.0, 1.0), (50, 20_000, 0.3, 0.7), (1200, 200_000, 0.0, 1.0)):
+        t = np.sort(
+            np.concatenate([rng.uniform(t0 - 0.5, t0 + n * B + 0.5, m), t0 + B * np.arange(5)])
+        )
+        x = rng.normal(3.0, 2.0, t.size)
+        k = np.floor((t - t0) / B).astype(np.int64)
+        ok = (k >= 0) & (k < n)
+        cnt = np.bincount(k[ok], minlength=n).astype(float)
+        s = np.bincount(k[ok], weights=x[ok], minlength=n)
+        s2 = np.bincount(k[ok], weights=x[ok] ** 2, minlength=n)
+        mean, var, c = _bin_mean(t, x, t0, B, n)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            assert np.array_equal(mean, s / cnt, equal_nan=True)
+            assert np.array_equal(var, np.maximum(s2 / cnt - (s / cnt) ** 2, 0.0), equal_nan=True)
+        assert np.array_equal(c, cnt)
+    # one time base: every sample is its own held sample; two: the last one at or before
+    t = np.arange(10) * 1e-3
+    assert np.array_equal(np.arange(10)[_held_index(t, t.copy())], np.arange(10))
+    assert list(_held_index(t[::2], t)) == [0, 0, 1, 1, 2, 2, 3, 3, 4, 4]
+
+
 def test_the_log_holds_measured_channels_only(logged):
     _, log = logged
     assert set(log.channels) == {"u", "i", "theta", "omega", "T_h"}

@@ -108,13 +108,50 @@ class Features:
     Th0: float
 
 
+def _held_index(t_src: np.ndarray, t: np.ndarray) -> np.ndarray | slice:
+    """Index of the sample of a channel sampled at ``t_src`` held at each time of ``t`` (the
+    last one at or before it, the first before the first); all of them where the two time
+    bases are one (a log resampled onto one time base)."""
+    if t_src.shape == t.shape and np.array_equal(t_src, t):
+        return slice(None)
+    return np.clip(np.searchsorted(t_src, t, side="right") - 1, 0, len(t_src) - 1)
+
+
+def _bin_sums_kernel():
+    import numba
+
+    @numba.njit(cache=True)
+    def bin_sums(t, x, t0, B, n):
+        # what np.bincount(k, weights) computes, the same way: each bin's samples added in
+        # the order they come, so the sums are the same doubles (~15x faster: one pass, no
+        # index, mask or product arrays)
+        cnt = np.zeros(n)
+        s = np.zeros(n)
+        s2 = np.zeros(n)
+        for j in range(t.shape[0]):
+            v = math.floor((t[j] - t0) / B)
+            if v >= 0.0 and v < n:
+                k = int(v)
+                xj = x[j]
+                cnt[k] += 1.0
+                s[k] += xj
+                s2[k] += xj * xj
+        return cnt, s, s2
+
+    return bin_sums
+
+
+_BIN_SUMS = None
+
+
 def _bin_mean(t: np.ndarray, x: np.ndarray, t0: float, B: float, n: int) -> tuple:
-    k = np.floor((t - t0) / B).astype(np.int64)
-    ok = (k >= 0) & (k < n)
-    k, x = k[ok], x[ok]
-    cnt = np.bincount(k, minlength=n).astype(float)
-    s = np.bincount(k, weights=x, minlength=n)
-    s2 = np.bincount(k, weights=x * x, minlength=n)
+    """Per bin of width ``B`` from ``t0``: the mean of ``x``, its variance, the sample count."""
+    global _BIN_SUMS
+    if _BIN_SUMS is None:
+        _BIN_SUMS = _bin_sums_kernel()
+    cnt, s, s2 = _BIN_SUMS(
+        np.ascontiguousarray(t, dtype=float), np.ascontiguousarray(x, dtype=float), t0, B, n
+    )
     with np.errstate(invalid="ignore", divide="ignore"):
         m = s / cnt
         var = np.maximum(s2 / cnt - m * m, 0.0)
@@ -158,20 +195,16 @@ def features(
     # left out: the rotor sticks at the edge, where the measured gate is a coin flip (measured:
     # FEF3 2.79 V instead of 2.00 V with every sample, 2.02 V on the true angle).
     q = float(quanta.get("theta", 0.0))
-    j = np.clip(np.searchsorted(tth, tu, side="right") - 1, 0, len(tth) - 1)
-    th_u = th[j] + 0.5 * q  # the encoder floors: its reading is q/2 low on average
+    # the encoder floors: its reading is q/2 low on average
+    th_u = th[_held_index(tth, tu)] + 0.5 * q
     dist = np.abs(wrap_pi(th_u - params["fef3_theta0"]))
     g = (dist <= params["fef3_delta"]).astype(float)
     keep = np.ones(tu.shape, dtype=bool)
     if sector:
         edge = 3.0 * math.sqrt(sigma.get("theta", 0.0) ** 2 + q * q / 12.0) + 1e-6
         keep = np.abs(dist - params["fef3_delta"]) > edge
-    i_u = (
-        i[np.clip(np.searchsorted(ti, tu, side="right") - 1, 0, len(ti) - 1)]
-        if (ti.shape != tu.shape or not np.array_equal(ti, tu))
-        else i
-    )
-    w_u = w[np.clip(np.searchsorted(tw, tu, side="right") - 1, 0, len(tw) - 1)]
+    i_u = i[_held_index(ti, tu)]
+    w_u = w[_held_index(tw, tu)]
     tk = tu[keep]
     mu, vu, cu = _bin_mean(tk, u[keep], t0, B, n)
     mie, vie, cie = _bin_mean(tk, i_u[keep], t0, B, n)
