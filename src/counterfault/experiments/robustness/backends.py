@@ -12,8 +12,12 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from counterfault.experiments.robustness import runner as _runner
-from counterfault.experiments.robustness.runner import _iter_batch, _run_batch, _single_thread
+from counterfault.experiments.robustness.runner import (
+    _iter_batch,
+    _run_batch,
+    _send_rows_to,
+    _single_thread,
+)
 from counterfault.experiments.robustness.study import _Study
 
 #: how often a worker looks whether the study's process is still there [s]
@@ -56,10 +60,10 @@ def _ctrl_c_ignored() -> Iterator[None]:
 def _worker_init(parent: int, rows: Any = None) -> None:
     """A spawned worker: one thread; Ctrl-C is the parent's to handle (it stops the workers),
     and the worker ends with its parent; ``rows``: the queue its rows go to as they are ready
-    (runner._ROW_QUEUE)."""
+    (runner._send_rows_to)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _single_thread()
-    _runner._ROW_QUEUE = rows
+    _send_rows_to(rows)
     _watch(parent)
 
 

@@ -221,6 +221,12 @@ _RUNNERS: dict[str, _Runner] = {}
 _ROW_QUEUE: Any = None
 
 
+def _send_rows_to(rows: Any) -> None:
+    """Send each row of this process's batches to ``rows`` (a queue) as it is ready."""
+    global _ROW_QUEUE
+    _ROW_QUEUE = rows
+
+
 def _iter_batch(study: _Study, indices: tuple[int, ...]) -> Iterator[list[dict[str, Any]]]:
     """The rows of runs ``indices`` as they are ready (:meth:`_Runner.iter_batch`)."""
     _single_thread()
