@@ -184,12 +184,20 @@ def test_a_log_with_a_fault_outside_the_candidates_is_refused(case):
     assert "u" in est.inadequacy()
 
 
-def test_a_plant_without_a_reduced_model_is_refused_with_its_name(case, logged):
+def test_the_reduced_model_is_the_one_the_plant_declares_not_one_named_after_it(case, logged):
     from counterfault.abduction.estimate import reduced_model
+    from counterfault.scm.model import Estimation
 
-    plant = replace(case.plant, name="no_such_plant")
-    with pytest.raises(AbductionError, match="no_such_plant"):
-        reduced_model(plant)
+    assert reduced_model(replace(case.plant, name="no_such_plant")).__name__ == (
+        "counterfault.plants.dc_motor_abduction"
+    )
+    bad = replace(case.plant, estimation=Estimation(reduced_model="counterfault.plants.nothing"))
+    with pytest.raises(AbductionError, match="'counterfault.plants.nothing' cannot be imported"):
+        reduced_model(bad)
+    bare = replace(case.plant, estimation=Estimation())
+    assert reduced_model(bare) is None  # the generic estimator serves it
+    with pytest.raises(AbductionError, match="has no reduced model.*generic estimator serves"):
+        abduce(replace(case, plant=bare), logged[1], method="reduced")
 
 
 def test_explain_from_the_log_gives_probable_verdicts(case, estimate):

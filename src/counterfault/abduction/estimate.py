@@ -26,229 +26,56 @@ from __future__ import annotations
 import importlib
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from types import ModuleType
 from typing import Any
 
 import numpy as np
 
-from counterfault.scm.interventions import Fault, World
+from counterfault.abduction.problem import (
+    AbductionError,
+    Estimate,
+    FaultEstimate,
+    InadequateModel,
+    ParameterEstimate,
+    Prior,
+    Problem,
+    _sensor_table,
+)
+from counterfault.scm.interventions import World
 from counterfault.scm.model import Plant
 
+__all__ = [
+    "AbductionError",
+    "Estimate",
+    "FaultEstimate",
+    "InadequateModel",
+    "ParameterEstimate",
+    "Prior",
+    "Problem",
+    "abduce",
+    "abduce_problem",
+    "posterior_worlds",
+    "reduced_model",
+]
 
-class AbductionError(ValueError):
-    """An estimate that cannot be made (no reduced model for the plant, too short a log)."""
 
-
-class InadequateModel(AbductionError):
-    """The fitted model does not explain the log: no verdict is given."""
-
-
-def reduced_model(plant: Plant) -> ModuleType:
-    """The plant's reduced model for estimation (``counterfault.plants.<name>_abduction``)."""
+def reduced_model(plant: Plant) -> ModuleType | None:
+    """The plant's hand-written reduced model for estimation (the fast path its
+    ``estimation.reduced_model`` names), or None: the generic estimator serves it."""
+    path = plant.estimation.reduced_model
+    if path is None:
+        return None
     try:
-        return importlib.import_module(f"counterfault.plants.{plant.name}_abduction")
+        return importlib.import_module(path)
     except ModuleNotFoundError:
         raise AbductionError(
-            f"plant {plant.name!r} has no reduced model for estimation from logs"
-            f" (counterfault.plants.{plant.name}_abduction); only dc_motor has one"
+            f"plant {plant.name!r}: its reduced model for estimation {path!r} cannot be imported"
         ) from None
 
 
-@dataclass(frozen=True)
-class Prior:
-    """Healthy value ``center * (1 +- tolerance)``, uniform (Gaussian sd = half-width/sqrt(3))."""
-
-    center: float
-    tolerance: float
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.center) and math.isfinite(self.tolerance)):
-            raise ValueError(f"prior must be finite, got {self.center!r} +- {self.tolerance!r}")
-        if not 0.0 <= self.tolerance < 1.0:
-            raise ValueError(f"prior tolerance must be in [0, 1), got {self.tolerance!r}")
-
-    @property
-    def sd(self) -> float:
-        return abs(self.center) * self.tolerance / math.sqrt(3.0)
-
-    def draw(self, rng: np.random.Generator) -> float:
-        return float(self.center * (1.0 + self.tolerance * rng.uniform(-1.0, 1.0)))
-
-
-@dataclass(frozen=True)
-class ParameterEstimate:
-    estimate: float
-    sd: float
-    determined_by: str  # "data" or "prior"
-    prior: Prior | None
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"estimate": self.estimate, "sd": self.sd, "determined_by": self.determined_by}
-
-
-@dataclass(frozen=True)
-class FaultEstimate:
-    """A candidate fault: effective and healthy value of the parameter it changes (for an
-    additive fault: the effective value is the magnitude, the healthy one 0)."""
-
-    id: str
-    effective: float
-    healthy: float
-    magnitude: float
-    sd: float
-    determined_by: str
-    active: bool
-    parameter: str | None
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "effective": self.effective,
-            "healthy": self.healthy,
-            "magnitude": self.magnitude,
-            "sd": self.sd,
-            "determined_by": self.determined_by,
-            "active": self.active,
-        }
-
-
-@dataclass(frozen=True)
-class Estimate:
-    """What a log says about the factual plant, with its uncertainty (data only)."""
-
-    plant: Plant
-    names: tuple[str, ...]  # fitted quantities (parameters and additive faults)
-    x: np.ndarray  # MAP in the fit's coordinates (log for parameters)
-    cov: np.ndarray
-    nominal: Mapping[str, float]
-    priors: Mapping[str, Prior]
-    parameters: Mapping[str, ParameterEstimate]
-    faults: Mapping[str, FaultEstimate]
-    fit: Mapping[str, float]  # channel -> normalised RMS residual
-    adequacy_limit: float
-    hidden_t: np.ndarray  # bin starts [s]
-    hidden: Mapping[str, np.ndarray]  # name -> (3, n): 2.5 %, MAP, 97.5 % [K]
-    template: World  # the scenario's factual world (windows, shapes, interventions)
-    series: Mapping[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
-    notes: tuple[str, ...] = ()
-    seconds: float = 0.0
-    nfev: int = 0
-    bin_width: float = 1.0
-    _links: Mapping[str, tuple[str, float]] = field(default_factory=dict, repr=False)
-
-    @property
-    def adequate(self) -> bool:
-        return all(v <= self.adequacy_limit for v in self.fit.values())
-
-    def inadequacy(self) -> str:
-        bad = {k: v for k, v in self.fit.items() if v > self.adequacy_limit}
-        worst = ", ".join(f"{k}: {v:.3g}" for k, v in bad.items())
-        return (
-            f"the fitted model does not explain the log (normalised RMS residual {worst};"
-            f" at most {self.adequacy_limit:g} is accepted): the log may come from another plant,"
-            " carry a corrupted channel, or a fault that is not among the scenario's candidates."
-            " No verdict is given."
-        )
-
-    def values(self, x: np.ndarray | None = None) -> dict[str, float]:
-        """Effective values of every parameter (nominal where not fitted) and additive faults."""
-        x = self.x if x is None else x
-        v = dict(self.nominal)
-        for n, xi in zip(self.names, x, strict=True):
-            v[n] = float(self.nominal[n] * math.exp(xi)) if n in self.nominal else float(xi)
-        return v
-
-    def world(
-        self, name: str = "factual", rng: np.random.Generator | None = None, group: int = 0
-    ) -> World:
-        """The estimated factual world: the MAP (``rng`` None: healthy values at their prior
-        centres) or one posterior sample (effective values from the Laplace posterior, healthy
-        values and the unfitted uncertain parameters from their priors)."""
-        if rng is None:
-            v = self.values()
-        else:
-            x = rng.multivariate_normal(self.x, self.cov, method="eigh")
-            v = self.values(x)
-            for p, prior in self.priors.items():
-                if p not in self.names:
-                    v[p] = prior.draw(rng)
-        params = {p: v[p] for p in self.plant.parameter_names}
-        faults = []
-        for f in self.template.faults:
-            fe = self.faults.get(f.id)
-            if fe is None:
-                faults.append(f)
-                continue
-            if fe.parameter is not None:
-                par, sign = self._links[f.id]
-                eff = v[par]
-                prior = self.priors.get(par)
-                if rng is None or prior is None:
-                    healthy = fe.healthy
-                else:
-                    healthy = prior.draw(rng)
-                mag = (eff - healthy) / sign
-                if mag <= 0.0 or (rng is None and not fe.active):
-                    # absent (this sample, or the estimate says inactive): the healthy value
-                    # is the effective one, so the factual world keeps what the data showed
-                    mag, healthy = 0.0, eff
-                params[par] = healthy
-            elif f.id in self.names:
-                mag = max(v[f.id], 0.0)
-            else:
-                mag = fe.magnitude
-            if rng is None and not fe.active:
-                mag = 0.0
-            faults.append(Fault(f.id, mag, f.start, f.end))
-        for p in list(params):
-            try:
-                self.plant.parameter(p).check(params[p])
-            except ValueError:
-                params[p] = self.nominal[p]
-        return World(
-            name,
-            params,
-            tuple(faults),
-            self.template.interventions,
-            group=group,
-            initial=self.template.initial,
-        )
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "parameters": {k: p.to_dict() for k, p in self.parameters.items()},
-            "faults": {k: f.to_dict() for k, f in self.faults.items()},
-            "fit": dict(self.fit),
-            "adequate": self.adequate,
-            "adequacy_limit": self.adequacy_limit,
-            "bin_width_s": self.bin_width,
-            "notes": list(self.notes),
-            "fit_seconds": self.seconds,
-            "nfev": self.nfev,
-        }
-
-    def hidden_frame(self):
-        """T_w(t) and T_h(t) bin means with their 95 % band (pandas; degrees Celsius)."""
-        import pandas as pd
-
-        data: dict[str, Any] = {"t_s": self.hidden_t}
-        for name, arr in self.hidden.items():
-            data[f"{name}_C"] = arr[1] - 273.15
-            data[f"{name}_lo_C"] = arr[0] - 273.15
-            data[f"{name}_hi_C"] = arr[2] - 273.15
-        return pd.DataFrame(data)
-
-
-def _sensor_table(plant: Plant, sensors: Any) -> tuple[dict[str, float], dict[str, float]]:
-    """Noise standard deviation and quantum of each sensor, as the engine uses them."""
-    from counterfault.sensors.measurement import SensorConfig
-
-    tab = (sensors if sensors is not None else SensorConfig()).table(plant)
-    names = [s.name for s in plant.sensors]
-    return (
-        {n: float(tab[j, 0]) for j, n in enumerate(names)},
-        {n: float(tab[j, 1]) for j, n in enumerate(names)},
-    )
+#: the estimators a problem can be handed to
+METHODS = ("auto", "reduced", "generic")
 
 
 def abduce_problem(
@@ -266,27 +93,69 @@ def abduce_problem(
     adequacy_limit: float = 3.0,
     band_samples: int = 64,
     seed: int = 0,
+    dt: float = 1e-4,
+    method: str = "auto",
+    max_iterations: int | None = None,
 ) -> Estimate:
-    """Fit the plant's reduced model to ``log`` (see the module docstring).
+    """Estimate the factual plant from ``log`` (see :class:`Problem` for the arguments).
 
-    ``template`` is the scenario's factual world: its faults are the candidates (their
-    magnitudes the starting guesses, their windows kept), ``nominal`` the analyst's parameters
-    (prior centres), ``tolerances`` the relative half-width of each healthy-value prior
-    (default: the plant's reduced model's ``DEFAULT_TOLERANCE`` for its ``UNCERTAIN`` set).
+    ``method``: ``"reduced"`` the plant's hand-written reduced model (bin means of a
+    quasi-static model; the motor's), ``"generic"`` the output-error fit of the plant's own
+    mechanisms replayed from the log's commands (:mod:`counterfault.abduction.generic`; every
+    plant), ``"auto"`` the reduced model where the plant has one and every candidate fault
+    acts over the whole log, else the generic estimator.
     """
+    if method not in METHODS:
+        raise AbductionError(f"method must be one of {list(METHODS)}, got {method!r}")
+    problem = Problem(
+        plant,
+        template,
+        dict(nominal),
+        dict(profiles),
+        sensors,
+        log,
+        duration,
+        t0,
+        dict(tolerances or {}),
+        bin_width,
+        adequacy_limit,
+        band_samples,
+        seed,
+        dt,
+        max_iterations,
+    )
+    rm = reduced_model(plant)
+    if method == "reduced" and rm is None:
+        raise AbductionError(
+            f"plant {plant.name!r} has no reduced model for estimation (its"
+            " estimation.reduced_model is not set); the generic estimator serves it"
+        )
+    if method == "reduced" or (method == "auto" and rm is not None and not problem.timed):
+        return _fit_reduced(problem, rm)
+    from counterfault.abduction import generic
+
+    return generic.fit(problem)
+
+
+def _fit_reduced(problem: Problem, rm: ModuleType) -> Estimate:
+    """Fit the plant's reduced model to the log (see the module docstring)."""
+    plant, template, nominal = problem.plant, problem.template, problem.nominal
+    profiles, sensors, log = problem.profiles, problem.sensors, problem.log
+    duration, t0, tolerances = problem.duration, problem.t0, problem.tolerance_overrides
+    bin_width, adequacy_limit = problem.bin_width, problem.adequacy_limit
+    band_samples, seed = problem.band_samples, problem.seed
     import time
 
     from scipy.optimize import least_squares
 
     t_start = time.perf_counter()
     rm = reduced_model(plant)
-    for f in template.faults:
-        if f.start > t0 or f.end < t0 + duration:
-            raise AbductionError(
-                f"fault {f.id}: a candidate fault with a time window ({f.start:g} s to"
-                f" {f.end:g} s) cannot be estimated yet: estimation assumes each fault acts over"
-                " the whole log"
-            )
+    for f in problem.timed:
+        raise AbductionError(
+            f"fault {f.id}: a candidate fault with a time window ({f.start:g} s to"
+            f" {f.end:g} s): the reduced model assumes each fault acts over the whole log"
+            " (method='generic' estimates it)"
+        )
     tol = {p: rm.DEFAULT_TOLERANCE for p in rm.UNCERTAIN}
     for p, v in (tolerances or {}).items():
         if p not in plant.parameter_names:
@@ -455,7 +324,10 @@ def abduce(case: Any, log: Any, *, healthy_log: Any = None, **kw: Any) -> Estima
     plant = case.plant
     nominal = dict(case.nominal)
     tol = dict(kw.pop("tolerances", None) or {})
-    common = dict(duration=case.options.duration, t0=case.options.t0, seed=case.seed, **kw)
+    common = dict(
+        duration=case.options.duration, t0=case.options.t0, seed=case.seed, dt=case.options.dt
+    )
+    common.update(kw)
     if healthy_log is not None:
         healthy = replace(case.factual, faults=(), name="healthy")
         ref = abduce_problem(

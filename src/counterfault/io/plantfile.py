@@ -32,6 +32,7 @@ else:  # pragma: no cover
 from counterfault.scm.expr import LIBM, Expression, ExpressionError
 from counterfault.scm.model import (
     Algebraic,
+    Estimation,
     FaultDef,
     Input,
     Loop,
@@ -144,6 +145,30 @@ class SymptomsF(_M):
     events: list[EventF] = Field(default_factory=list)
 
 
+class EstimationF(_M):
+    """``[estimation]``: what estimation from a log needs (docs/plants.md, "Estimation")."""
+
+    log_inputs: list[str] | None = Field(
+        None,
+        description="inputs a log must carry (default: every loop's actuator command)",
+    )
+    priors: dict[str, float] = Field(
+        default_factory=dict,
+        description="parameter -> relative half-width of the uniform healthy-value prior"
+        " (default: every uncertain parameter at default_tolerance)",
+    )
+    default_tolerance: float = Field(0.25, ge=0.0, lt=1.0)
+    channels: list[str] | None = Field(
+        None, description="sensors the fit compares (default: those not reading an actuator)"
+    )
+    report: list[str] = Field(
+        default_factory=list, description="hidden states reported over time with a band"
+    )
+    initial: list[str] = Field(
+        default_factory=list, description="states whose initial value is estimated"
+    )
+
+
 class PlantF(_M):
     name: str
     doc: str = ""
@@ -162,6 +187,7 @@ class PlantF(_M):
         " parameters and inputs (default: the initial state)",
     )
     symptoms: SymptomsF = SymptomsF()
+    estimation: EstimationF = EstimationF()
     panels: list[PanelF] = Field(default_factory=list)
     summary: dict[str, tuple[Literal["max", "rms"], str, float]] = Field(default_factory=dict)
     gates: list[str] = Field(
@@ -292,6 +318,7 @@ def plant_from_data(data: Mapping[str, Any], source: str = "<plant>") -> Plant:
                 out.append(x)
             return out
 
+        e = f.estimation
         return Plant(
             name=f.name,
             doc=f.doc,
@@ -324,6 +351,14 @@ def plant_from_data(data: Mapping[str, Any], source: str = "<plant>") -> Plant:
             panels=tuple(Panel(p.ylabel, tuple(p.channels), p.offset) for p in f.panels),
             summary=dict(f.summary),
             gates=tuple(f.gates),
+            estimation=Estimation(
+                log_inputs=None if e.log_inputs is None else tuple(e.log_inputs),
+                priors=dict(e.priors),
+                default_tolerance=e.default_tolerance,
+                channels=None if e.channels is None else tuple(e.channels),
+                report=tuple(e.report),
+                initial=tuple(e.initial),
+            ),
         )
     except ValueError as exc:  # PlantError, a bad symptom declaration
         raise PlantFileError(f"{source}: invalid plant file\n{exc}") from None

@@ -15,6 +15,7 @@ from counterfault.plants.dc_motor_symptoms import SYMPTOMS
 from counterfault.scm.expr import Expression as E
 from counterfault.scm.model import (
     Algebraic,
+    Estimation,
     FaultDef,
     Input,
     Loop,
@@ -295,6 +296,14 @@ def dc_motor(edition: str = "current") -> Plant:
         roles={"load": "M_L", "ambient": "T_a"},
         uncertain=UNCERTAIN,
         gates=("g_c", "g_p"),
+        # estimation from logs: the hand-written reduced model is the fast path; the generic
+        # estimator (replaying the log's voltage) fits the current, the speed and the housing
+        # temperature (the angle integrates the speed: replayed open loop it drifts)
+        estimation=Estimation(
+            channels=("i", "omega", "T_h"),
+            report=("T_w",),
+            reduced_model="counterfault.plants.dc_motor_abduction",
+        ),
         symptoms=SYMPTOMS,
         panels=(
             Panel("angle [rad]", (("ref", "reference"), ("theta_meas", "measured"))),

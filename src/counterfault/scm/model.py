@@ -181,6 +181,77 @@ class Panel:
 
 
 @dataclass(frozen=True)
+class Estimation:
+    """What estimation from a measured log needs of a plant (docs/plants.md, "Estimation").
+
+    ``log_inputs`` are the inputs a log must carry (default: every loop's actuator command,
+    the controller's recorded output; an exogenous input a log lacks comes from the
+    scenario's profile).  ``priors`` maps a parameter to the relative half-width of the
+    uniform prior on its healthy value (default: the plant's ``uncertain`` parameters at
+    ``default_tolerance``).  ``channels`` are the sensors the fit compares (default: every
+    sensor that does not read an actuator: replayed, a command explains itself).  ``report``
+    are the hidden states reported over time with a band; ``initial`` the states whose initial
+    value is estimated (the others start as the plant's ``initial`` says).
+    ``reduced_model`` names a module with a hand-written reduced model (the fast path, e.g.
+    ``counterfault.plants.dc_motor_abduction``); None: the generic estimator
+    (:mod:`counterfault.abduction.generic`), which works for every plant.
+    """
+
+    log_inputs: tuple[str, ...] | None = None
+    priors: Mapping[str, float] = field(default_factory=dict)
+    default_tolerance: float = 0.25
+    channels: tuple[str, ...] | None = None
+    report: tuple[str, ...] = ()
+    initial: tuple[str, ...] = ()
+    reduced_model: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.log_inputs is not None:
+            object.__setattr__(self, "log_inputs", tuple(self.log_inputs))
+        if self.channels is not None:
+            object.__setattr__(self, "channels", tuple(self.channels))
+        object.__setattr__(self, "report", tuple(self.report))
+        object.__setattr__(self, "initial", tuple(self.initial))
+        object.__setattr__(self, "priors", MappingProxyType(dict(self.priors)))
+        for k, v in {**self.priors, "default_tolerance": self.default_tolerance}.items():
+            if isinstance(v, bool) or not (math.isfinite(v) and 0.0 <= v < 1.0):
+                raise PlantError(f"estimation.priors.{k}: a tolerance in [0, 1), got {v!r}")
+
+    def check(self, plant: Plant) -> None:
+        """Raise :class:`PlantError` where a name is not the plant's."""
+        sensors = [s.name for s in plant.sensors]
+        for what, names, allowed in (
+            ("log_inputs", self.log_inputs or (), plant.input_names),
+            ("priors", tuple(self.priors), plant.parameter_names),
+            ("channels", self.channels or (), sensors),
+            ("report", self.report, plant.state_names + plant.algebraic_names),
+            ("initial", self.initial, plant.state_names),
+        ):
+            bad = [n for n in names if n not in allowed]
+            if bad:
+                raise PlantError(
+                    f"estimation.{what}: {bad} are not names of {plant.name} that fit there;"
+                    f" allowed: {list(allowed)}"
+                )
+        if self.channels is not None and not self.channels:
+            raise PlantError("estimation.channels: at least one sensor to fit")
+
+    def tolerances(self, plant: Plant) -> dict[str, float]:
+        """Relative half-width of the healthy-value prior of each parameter that has one."""
+        out = {p: self.default_tolerance for p in plant.uncertain}
+        out.update(self.priors)
+        return out
+
+    def fit_channels(self, plant: Plant) -> tuple[str, ...]:
+        if self.channels is not None:
+            return self.channels
+        return tuple(s.name for s in plant.sensors if s.signal not in plant.actuators)
+
+    def required_inputs(self, plant: Plant) -> tuple[str, ...]:
+        return self.log_inputs if self.log_inputs is not None else plant.actuators
+
+
+@dataclass(frozen=True)
 class Plant:
     """A time-indexed structural causal model: x_{t+dt} := f(x_t, parents_t, u_t).
 
@@ -193,7 +264,8 @@ class Plant:
     events, see :mod:`counterfault.symptoms.base`); ``panels`` its trajectory figure;
     ``summary`` what a simulation summary reports (key -> (``max`` or ``rms``, recorded
     channel, offset subtracted)); ``gates`` the algebraic variables (switching functions of
-    the state) a scenario's ``simulation.hold_gates`` evaluates once per step.
+    the state) a scenario's ``simulation.hold_gates`` evaluates once per step; ``estimation``
+    what estimation from a log needs (:class:`Estimation`).
     """
 
     name: str
@@ -213,6 +285,7 @@ class Plant:
     panels: tuple[Panel, ...] = ()
     summary: Mapping[str, tuple[str, str, float]] = field(default_factory=dict)
     gates: tuple[str, ...] = ()
+    estimation: Estimation = field(default_factory=Estimation)
 
     def __post_init__(self) -> None:
         names: list[str] = (
@@ -280,6 +353,7 @@ class Plant:
             if s.signal not in self.state_names and s.signal not in self.input_names:
                 raise PlantError(f"sensor {s.name!r} reads {s.signal!r}: not a state or input")
         self.algebraic_order()  # raises on algebraic cycles
+        self.estimation.check(self)
 
     # -- roles -----------------------------------------------------------------------------
     @property

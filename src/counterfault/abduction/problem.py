@@ -1,0 +1,301 @@
+"""The data of an estimation from a log: the problem handed to an estimator and the estimate.
+
+Both estimators (the plant's hand-written reduced model, :mod:`counterfault.abduction.estimate`,
+and the generic one, :mod:`counterfault.abduction.generic`) take a :class:`Problem` and return
+an :class:`Estimate`; everything downstream (``explain --log``, ``abduce``, abduction studies,
+the figures) reads the estimate only, never which estimator made it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from counterfault.scm.interventions import Fault, World
+from counterfault.scm.model import Plant
+
+
+class AbductionError(ValueError):
+    """An estimate that cannot be made (no reduced model for the plant, too short a log)."""
+
+
+class InadequateModel(AbductionError):
+    """The fitted model does not explain the log: no verdict is given."""
+
+
+@dataclass(frozen=True)
+class Prior:
+    """Healthy value ``center * (1 +- tolerance)``, uniform (Gaussian sd = half-width/sqrt(3))."""
+
+    center: float
+    tolerance: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.center) and math.isfinite(self.tolerance)):
+            raise ValueError(f"prior must be finite, got {self.center!r} +- {self.tolerance!r}")
+        if not 0.0 <= self.tolerance < 1.0:
+            raise ValueError(f"prior tolerance must be in [0, 1), got {self.tolerance!r}")
+
+    @property
+    def sd(self) -> float:
+        return abs(self.center) * self.tolerance / math.sqrt(3.0)
+
+    def draw(self, rng: np.random.Generator) -> float:
+        return float(self.center * (1.0 + self.tolerance * rng.uniform(-1.0, 1.0)))
+
+
+@dataclass(frozen=True)
+class ParameterEstimate:
+    estimate: float
+    sd: float
+    determined_by: str  # "data" or "prior"
+    prior: Prior | None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"estimate": self.estimate, "sd": self.sd, "determined_by": self.determined_by}
+
+
+@dataclass(frozen=True)
+class FaultEstimate:
+    """A candidate fault: effective and healthy value of the parameter it changes (for an
+    additive fault: the effective value is the magnitude, the healthy one 0)."""
+
+    id: str
+    effective: float
+    healthy: float
+    magnitude: float
+    sd: float
+    determined_by: str
+    active: bool
+    parameter: str | None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "effective": self.effective,
+            "healthy": self.healthy,
+            "magnitude": self.magnitude,
+            "sd": self.sd,
+            "determined_by": self.determined_by,
+            "active": self.active,
+        }
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """What a log says about the factual plant, with its uncertainty (data only)."""
+
+    plant: Plant
+    names: tuple[str, ...]  # fitted quantities (parameters and additive faults)
+    x: np.ndarray  # MAP in the fit's coordinates (log for parameters)
+    cov: np.ndarray
+    nominal: Mapping[str, float]
+    priors: Mapping[str, Prior]
+    parameters: Mapping[str, ParameterEstimate]
+    faults: Mapping[str, FaultEstimate]
+    fit: Mapping[str, float]  # channel -> normalised RMS residual
+    adequacy_limit: float
+    hidden_t: np.ndarray  # bin starts [s]
+    hidden: Mapping[str, np.ndarray]  # name -> (3, n): 2.5 %, MAP, 97.5 % [K]
+    template: World  # the scenario's factual world (windows, shapes, interventions)
+    series: Mapping[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+    seconds: float = 0.0
+    nfev: int = 0
+    bin_width: float = 1.0
+    _links: Mapping[str, tuple[str, float]] = field(default_factory=dict, repr=False)
+    #: "reduced" (the plant's hand-written reduced model) or "generic" (its mechanisms)
+    method: str = "reduced"
+    #: how each fitted name maps to a value: "log" (nominal * exp(x)), "linear", "fault"
+    #: (a magnitude), "initial" (an initial state, named ``initial.<state>``); by default a
+    #: parameter is "log" and anything else "linear"
+    coords: Mapping[str, str] = field(default_factory=dict, repr=False)
+    engine_calls: int = 0
+
+    @property
+    def adequate(self) -> bool:
+        return all(v <= self.adequacy_limit for v in self.fit.values())
+
+    def inadequacy(self) -> str:
+        bad = {k: v for k, v in self.fit.items() if v > self.adequacy_limit}
+        worst = ", ".join(f"{k}: {v:.3g}" for k, v in bad.items())
+        return (
+            f"the fitted model does not explain the log (normalised RMS residual {worst};"
+            f" at most {self.adequacy_limit:g} is accepted): the log may come from another plant,"
+            " carry a corrupted channel, or a fault that is not among the scenario's candidates."
+            " No verdict is given."
+        )
+
+    def values(self, x: np.ndarray | None = None) -> dict[str, float]:
+        """Effective values of every parameter (nominal where not fitted) and additive faults."""
+        x = self.x if x is None else x
+        v = dict(self.nominal)
+        for n, xi in zip(self.names, x, strict=True):
+            kind = self.coords.get(n, "log" if n in self.nominal else "linear")
+            v[n] = float(self.nominal[n] * math.exp(xi)) if kind == "log" else float(xi)
+        return v
+
+    def world(
+        self, name: str = "factual", rng: np.random.Generator | None = None, group: int = 0
+    ) -> World:
+        """The estimated factual world: the MAP (``rng`` None: healthy values at their prior
+        centres) or one posterior sample (effective values from the Laplace posterior, healthy
+        values and the unfitted uncertain parameters from their priors)."""
+        if rng is None:
+            v = self.values()
+        else:
+            x = rng.multivariate_normal(self.x, self.cov, method="eigh")
+            v = self.values(x)
+            for p, prior in self.priors.items():
+                if p not in self.names:
+                    v[p] = prior.draw(rng)
+        params = {p: v[p] for p in self.plant.parameter_names}
+        faults = []
+        for f in self.template.faults:
+            fe = self.faults.get(f.id)
+            if fe is None:
+                faults.append(f)
+                continue
+            if fe.parameter is not None:
+                par, sign = self._links[f.id]
+                eff = v[par]
+                prior = self.priors.get(par)
+                if rng is None or prior is None:
+                    healthy = fe.healthy
+                else:
+                    healthy = prior.draw(rng)
+                mag = (eff - healthy) / sign
+                if mag <= 0.0 or (rng is None and not fe.active):
+                    # absent (this sample, or the estimate says inactive): the healthy value
+                    # is the effective one, so the factual world keeps what the data showed
+                    mag, healthy = 0.0, eff
+                params[par] = healthy
+            elif f.id in self.names:
+                mag = v[f.id] if self.plant.fault(f.id).sign == "any" else max(v[f.id], 0.0)
+            else:
+                mag = fe.magnitude
+            if rng is None and not fe.active:
+                mag = 0.0
+            faults.append(Fault(f.id, mag, f.start, f.end))
+        for p in list(params):
+            try:
+                self.plant.parameter(p).check(params[p])
+            except ValueError:
+                params[p] = self.nominal[p]
+        initial = dict(self.template.initial) if self.template.initial else None
+        fitted = {n[8:]: v[n] for n in self.names if n.startswith("initial.")}
+        if fitted:
+            initial = {**(initial or {}), **fitted}
+        return World(
+            name,
+            params,
+            tuple(faults),
+            self.template.interventions,
+            group=group,
+            initial=initial,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "parameters": {k: p.to_dict() for k, p in self.parameters.items()},
+            "faults": {k: f.to_dict() for k, f in self.faults.items()},
+            "fit": dict(self.fit),
+            "adequate": self.adequate,
+            "adequacy_limit": self.adequacy_limit,
+            "bin_width_s": self.bin_width,
+            "notes": list(self.notes),
+            "fit_seconds": self.seconds,
+            "nfev": self.nfev,
+            "method": self.method,
+        }
+
+    def hidden_unit(self, name: str) -> str:
+        """The unit of hidden state ``name`` as the frames show it (kelvin as degC)."""
+        unit = {s.name: s.unit for s in self.plant.states}.get(name, "")
+        return "C" if unit == "K" else unit
+
+    def hidden_frame(self):
+        """The hidden states' bin means with their 95 % band (pandas): a temperature in
+        degrees Celsius (columns ``<name>_C``, ``_lo_C``, ``_hi_C``), anything else in the
+        plant's unit (``<name>``, ``<name>_lo``, ``<name>_hi``; the units in ``attrs``)."""
+        import pandas as pd
+
+        data: dict[str, Any] = {"t_s": self.hidden_t}
+        units = {"t_s": "s"}
+        for name, arr in self.hidden.items():
+            if self.hidden_unit(name) == "C":
+                off, suf = 273.15, "_C"
+            else:
+                off, suf = 0.0, ""
+            for col, row in ((f"{name}{suf}", 1), (f"{name}_lo{suf}", 0), (f"{name}_hi{suf}", 2)):
+                data[col] = arr[row] - off
+                units[col] = self.hidden_unit(name)
+        df = pd.DataFrame(data)
+        df.attrs["units"] = units
+        return df
+
+
+def _sensor_table(plant: Plant, sensors: Any) -> tuple[dict[str, float], dict[str, float]]:
+    """Noise standard deviation and quantum of each sensor, as the engine uses them."""
+    from counterfault.sensors.measurement import SensorConfig
+
+    tab = (sensors if sensors is not None else SensorConfig()).table(plant)
+    names = [s.name for s in plant.sensors]
+    return (
+        {n: float(tab[j, 0]) for j, n in enumerate(names)},
+        {n: float(tab[j, 1]) for j, n in enumerate(names)},
+    )
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One estimation: the plant, the analyst's view of the test and the log (data only).
+
+    ``template`` is the scenario's factual world (its faults are the candidates: magnitudes
+    the starting guesses, windows kept), ``nominal`` the analyst's parameters (the prior
+    centres), ``profiles`` the scenario's known inputs, ``sensors`` the sensor suite,
+    ``tolerance_overrides`` the relative half-widths of healthy-value priors that replace the
+    plant's defaults (``Plant.estimation``), ``dt`` [s] the step of a simulating estimator.
+    """
+
+    plant: Plant
+    template: World
+    nominal: Mapping[str, float]
+    profiles: Mapping[str, Any]
+    sensors: Any
+    log: Any
+    duration: float
+    t0: float = 0.0
+    tolerance_overrides: Mapping[str, float] = field(default_factory=dict)
+    bin_width: float = 1.0
+    adequacy_limit: float = 3.0
+    band_samples: int = 64
+    seed: int = 0
+    dt: float = 1e-4
+    max_iterations: int | None = None
+
+    def __post_init__(self) -> None:
+        for p, v in self.tolerance_overrides.items():
+            if p not in self.plant.parameter_names:
+                raise AbductionError(f"prior for unknown parameter {p!r}")
+            if isinstance(v, bool) or not (math.isfinite(v) and 0.0 <= v < 1.0):
+                raise AbductionError(f"prior tolerance of {p!r} must be in [0, 1), got {v!r}")
+        if not (math.isfinite(self.bin_width) and self.bin_width > 0):
+            raise AbductionError(f"bin_width must be a finite number > 0 s, got {self.bin_width!r}")
+
+    @property
+    def tolerances(self) -> dict[str, float]:
+        """The relative half-width of each healthy-value prior (the plant's, overridden)."""
+        tol = self.plant.estimation.tolerances(self.plant)
+        tol.update(self.tolerance_overrides)
+        return tol
+
+    @property
+    def timed(self) -> list[Fault]:
+        """The candidate faults with a window inside the log (an onset or an end)."""
+        return [
+            f for f in self.template.faults if f.start > self.t0 or f.end < self.t0 + self.duration
+        ]
