@@ -25,7 +25,8 @@ from counterfault.units import ZERO_C
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 DURATION = 2.0  # s of angle-ripple: the rotor crawls 3 rad, enough for the unit-slip checks
-TRUE = ("i_a", "omega", "theta", "T_w", "T_h", "u_el")  # the trajectory's true-state columns
+TRUE = ("i_a", "omega", "theta", "T_w", "T_h")  # the trajectory's true-state columns
+CMD = "u_el"  # the actuator's command: the controller's output, which a log carries
 MEAS = ("u", "i", "theta", "omega", "T_h")
 # decimal pi to 40 digits: the exact reference of the angle conversions
 PI = Decimal("3.141592653589793238462643383279502884197")
@@ -89,7 +90,7 @@ def test_given_a_simulated_trajectory_when_read_then_the_measured_channels_come_
     log = read_log(getattr(run, fmt), run.plant)
     t = run.traj["t"].to_numpy()
     assert list(log.channels) == list(MEAS)
-    assert list(log.inputs) == ["M_L", "T_a", "ref"]
+    assert list(log.inputs) == ["u_el", "M_L", "T_a", "ref"]
     for name in MEAS:
         c = log.channels[name]
         s = run.plant.sensor(name)
@@ -101,6 +102,11 @@ def test_given_a_simulated_trajectory_when_read_then_the_measured_channels_come_
         # held back onto the trajectory's rows, the channel is the *_meas column bit for bit
         assert (bits(c.hold(t)) == bits(run.traj[f"{name}_meas"])).all()
     for name in log.inputs:
+        if name == CMD:  # held over each control period: each command once, at its tick
+            c = log.inputs[name]
+            assert len(c) == round(DURATION * 1000.0)
+            assert (bits(c.hold(t)) == bits(run.traj[name])).all()
+            continue
         assert (bits(log.inputs[name].t) == bits(t)).all()
         assert (bits(log.inputs[name].values) == bits(run.traj[name])).all()
     assert log.t0 == 0.0 and log.t1 == pytest.approx(DURATION, abs=1e-12)
@@ -247,7 +253,6 @@ def test_given_a_log_when_checked_then_every_misfit_is_named(run):
     assert "channel 'u_meas' is not a sensor of dc_motor (the sensor is 'u')" in msg
     assert "channel 'T_w' is not a sensor of dc_motor (a true state or input" in msg
     assert "channel 'i' is in 'mA'; the plant's sensor is in 'A'" in msg
-    assert "input 'u_el' is the actuator the controller drives, not a known input; its" in msg
     assert "input 'wind' is not a known input of dc_motor" in msg
     assert "the log lacks 'T_h', which is needed" in msg
 
@@ -516,16 +521,14 @@ def test_a_map_that_does_not_fit_the_file_is_refused(run, tmp_path):
         {
             "time": {"column": "time"},
             "channels": {"i": {"column": "I_arm"}, "T_w": {"column": "I"}},
-            "inputs": {"u_el": {"column": "I"}, "ref": {"column": "I", "unit": "rpm"}},
+            "inputs": {"wind": {"column": "I"}, "ref": {"column": "I", "unit": "rpm"}},
             "ignore": ["notes"],
         }
     )
     msg = refused(tmp_path / "f.csv", run.plant, cmap)
     assert "column map does not fit the file:" in msg
     assert "channels.T_w: not a sensor of dc_motor; allowed: ['u', 'i', 'theta'" in msg
-    assert (
-        "inputs.u_el: the actuator is driven by the controller, not a known input; map its" in msg
-    )
+    assert "inputs.wind: not an input of dc_motor; allowed: ['u_el', 'M_L', 'T_a', 'ref']" in msg
     assert "inputs.ref.unit = 'rpm' is not a unit of 'rad'; allowed: ['rad', 'deg']" in msg
     assert "channels.i.column names column 'I_arm', which the file lacks" in msg
     assert "ignore[0] names column 'notes', which the file lacks" in msg

@@ -286,15 +286,19 @@ class Log:
     ) -> None:
         """Raise :class:`LogError` listing every way this log does not fit ``plant``.
 
-        Every channel must be a sensor of the plant and every input a known input of it (not
-        the actuator) or ``ref``, in the plant's SI unit; ``require`` names channels or inputs
-        that must be present; the log must cover ``duration`` [s]; the controlled sensor must
-        be sampled at least at ``controller_rate`` [Hz].
+        Every channel must be a sensor of the plant and every input an input of it (an
+        actuator's input is the controller's recorded command) or ``ref`` (``ref_<sensor>``
+        per loop of a plant with several), in the plant's SI unit; ``require`` names channels
+        or inputs that must be present; the log must cover ``duration`` [s]; the controlled
+        sensor must be sampled at least at ``controller_rate`` [Hz].
         """
         problems: list[str] = []
         sensors = {s.name: s for s in plant.sensors}
-        known_inputs = {u.name: u.unit for u in plant.inputs if u.name != plant.actuator}
+        known_inputs = {u.name: u.unit for u in plant.inputs}
         known_inputs[REF] = sensors[plant.controlled].unit
+        for lp in plant.loops:
+            if len(plant.loops) > 1:
+                known_inputs[f"{REF}_{lp.sensor}"] = sensors[lp.sensor].unit
         for name, c in self.channels.items():
             if name not in sensors:
                 hint = ""
@@ -312,13 +316,7 @@ class Log:
                     f" {sensors[name].unit!r} (a log holds SI values)"
                 )
         for name, c in self.inputs.items():
-            if name == plant.actuator:
-                meas = [s.name for s in plant.sensors if s.signal == plant.actuator]
-                problems.append(
-                    f"input {name!r} is the actuator the controller drives, not a known input"
-                    + (f"; its measurement is channel {meas[0]!r}" if meas else "")
-                )
-            elif name not in known_inputs:
+            if name not in known_inputs:
                 problems.append(
                     f"input {name!r} is not a known input of {plant.name};"
                     f" known inputs: {list(known_inputs)}"
@@ -361,8 +359,9 @@ class Log:
         """The log an analyst would have of one world of a simulation.
 
         Only the ``<sensor>_meas`` records (each sample once, at its instant: the record holds
-        a measurement until the next sample) and the shared known inputs and ``ref`` (at the
-        recording times); never a true state.
+        a measurement until the next sample), the shared known inputs and ``ref`` (at the
+        recording times) and each loop's actuator command (what the controller put out, as a
+        real controller logs it); never a true state.
         """
         plant = result.plant
         if result.records is None:
@@ -374,8 +373,15 @@ class Log:
             if col in result.channels:
                 t, v = held_samples(result.time, result.channel(col, w), s.rate)
                 channels[s.name] = Channel(t, v, s.unit)
-        units = {u.name: u.unit for u in plant.inputs if u.name != plant.actuator}
+        units = {u.name: u.unit for u in plant.inputs if u.name not in plant.actuators}
         units[REF] = plant.sensor(plant.controlled).unit
         shared = result.shared
         inputs = {n: Channel(result.time, shared[n], u) for n, u in units.items() if n in shared}
+        # the controller's recorded commands (held over each control period: each once)
+        ctl_rate = plant.sensor(plant.controlled).rate
+        unit_of = {u.name: u.unit for u in plant.inputs}
+        for a in plant.actuators:
+            if a in result.channels:
+                t, v = held_samples(result.time, result.channel(a, w), ctl_rate)
+                inputs[a] = Channel(t, v, unit_of[a])
         return cls(f"simulation of {plant.name}, world {result.names[w]!r}", channels, inputs)

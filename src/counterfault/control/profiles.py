@@ -161,6 +161,45 @@ class PiecewiseLinear(Profile):
         return v, slope, np.zeros_like(t)
 
 
+@dataclass(frozen=True, eq=False)
+class Held(Profile):
+    """A recorded signal held from each sample to the next (zero-order hold): ``values[j]``
+    from ``times[j]`` on, the first value before the first sample.
+
+    For replaying a log's recorded actuator commands (what the controller put out, held over
+    each control period) into a plant driven open loop.  ``times`` strictly increasing and
+    finite, ``values`` finite; both kept as read-only float64 copies.  Derivatives are 0.
+    """
+
+    times: np.ndarray
+    values: np.ndarray
+
+    def __post_init__(self) -> None:
+        t = np.array(self.times, dtype=np.float64)
+        v = np.array(self.values, dtype=np.float64)
+        if t.ndim != 1 or v.shape != t.shape or t.size == 0:
+            raise ValueError(
+                f"Held: times and values need the same, non-zero length, got {t.shape} and"
+                f" {v.shape}"
+            )
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v))):
+            raise ValueError("Held: times and values must be finite")
+        if np.any(np.diff(t) <= 0):
+            raise ValueError("Held: times must be strictly increasing")
+        t.setflags(write=False)
+        v.setflags(write=False)
+        object.__setattr__(self, "times", t)
+        object.__setattr__(self, "values", v)
+
+    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        # the sample at or before each time (a float time a hair below its sample instant,
+        # k * dt rounded, still takes that sample: 1e-9 of the spacing is far above rounding)
+        tol = 1e-9 * (float(np.median(np.diff(self.times))) if self.times.size > 1 else 1.0)
+        i = np.clip(np.searchsorted(self.times, t + tol, side="right") - 1, 0, self.times.size - 1)
+        z = np.zeros_like(t)
+        return self.values[i], z, z.copy()
+
+
 @dataclass(frozen=True)
 class Sum(Profile):
     terms: tuple[Profile, ...]

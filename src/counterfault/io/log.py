@@ -2,9 +2,10 @@
 
 Without a map, a file is read as the trajectory ``counterfault simulate`` writes: time ``t``
 [s], the measurements ``<sensor>_meas`` (each sample once, at its instant: the trajectory holds
-a measurement until the next sample), the known inputs and ``ref``.  Its true-state columns
-(``i_a``, ``T_w``, ... and the actuator's true value) are never used: not converted, not
-checked, not kept (a Parquet reader does not even load them).
+a measurement until the next sample), the known inputs, each actuator's command (the
+controller's output, as a real controller logs it) and ``ref`` (``ref_<sensor>`` per loop of a
+plant with several).  Its true-state columns (``i_a``, ``T_w``, ...) are never used: not
+converted, not checked, not kept (a Parquet reader does not even load them).
 
 A :class:`ColumnMap` (TOML, see ``examples/columns-example.toml``) adapts a foreign log: the
 time column and its unit, and per channel and input the source column, its unit, and an
@@ -328,13 +329,19 @@ def _trajectory_plan(table: _Table, plant: Plant) -> tuple[TimeColumn, list[_Ent
     missing = [c for c in ["t"] + [e.column for e in entries] if c not in names]
     if missing:
         problems.append(f"missing required column(s) {missing}")
-    for u in plant.inputs:
-        if u.name != plant.actuator and u.name in names:
+    for u in plant.inputs:  # known inputs, and each actuator's command (the controller's)
+        if u.name in names:
             entries.append(_Entry("input", u.name, u.name, u.unit, u.unit))
     ref_unit = plant.sensor(plant.controlled).unit
     if REF in names:
         entries.append(_Entry("input", REF, REF, ref_unit, ref_unit))
-    true = set(plant.state_names) | set(plant.algebraic_names) | {plant.actuator}
+    if len(plant.loops) > 1:  # a plant of several loops: each loop's reference too
+        for lp in plant.loops:
+            col = f"{REF}_{lp.sensor}"
+            if col in names:
+                unit = plant.sensor(lp.sensor).unit
+                entries.append(_Entry("input", col, col, unit, unit))
+    true = set(plant.state_names) | set(plant.algebraic_names)
     used = {"t"} | {e.column for e in entries}
     unknown = [
         c
@@ -354,8 +361,11 @@ def _trajectory_plan(table: _Table, plant: Plant) -> tuple[TimeColumn, list[_Ent
 
 def _mapped_plan(table: _Table, plant: Plant, cmap: ColumnMap) -> tuple[TimeColumn, list[_Entry]]:
     sensors = {s.name: s.unit for s in plant.sensors}
-    known = {u.name: u.unit for u in plant.inputs if u.name != plant.actuator}
+    known = {u.name: u.unit for u in plant.inputs}
     known[REF] = sensors[plant.controlled]
+    if len(plant.loops) > 1:
+        for lp in plant.loops:
+            known[f"{REF}_{lp.sensor}"] = sensors[lp.sensor]
     problems = []
     entries = []
     for kind, specs, allowed in (
@@ -365,17 +375,10 @@ def _mapped_plan(table: _Table, plant: Plant, cmap: ColumnMap) -> tuple[TimeColu
         field = "channels" if kind == "channel" else "inputs"
         for name, spec in specs.items():
             if name not in allowed:
-                if kind == "input" and name == plant.actuator:
-                    meas = [s.name for s in plant.sensors if s.signal == plant.actuator]
-                    problems.append(
-                        f"inputs.{name}: the actuator is driven by the controller, not a known"
-                        f" input; map its measurement as channels.{meas[0] if meas else '?'}"
-                    )
-                else:
-                    what = "a sensor" if kind == "channel" else "a known input"
-                    problems.append(
-                        f"{field}.{name}: not {what} of {plant.name}; allowed: {list(allowed)}"
-                    )
+                what = "a sensor" if kind == "channel" else "an input"
+                problems.append(
+                    f"{field}.{name}: not {what} of {plant.name}; allowed: {list(allowed)}"
+                )
                 continue
             si = allowed[name]
             unit = spec.unit or si
@@ -622,6 +625,8 @@ def read_log(path: str | Path, plant: Plant, columns: str | Path | ColumnMap | N
                 ts, vs = held_samples(ts, vs, plant.sensor(e.name).rate)
             channels[e.name] = Channel(ts, vs, e.si)
         else:
+            if cmap is None and e.name in plant.actuators:  # a command held per control tick
+                ts, vs = held_samples(ts, vs, plant.sensor(plant.controlled).rate)
             inputs[e.name] = Channel(ts, vs, e.si)
     log = Log(str(p), channels, inputs)
     log.check(plant)
