@@ -1,0 +1,615 @@
+"""The generic estimator: any plant the engine can simulate, fitted to a measured log.
+
+An *output-error* fit on the plant's own mechanisms (no reduced model): the plant is driven
+**open loop by the log's recorded actuator commands** (each loop's controller output, held
+over its control period, replayed as an :class:`~counterfault.control.controller.OpenLoop`
+profile), so the feedback loop cannot bias the fit (in closed loop a wrong parameter is
+partly hidden by the controller's correction); the known exogenous inputs come from the log
+where it carries them, else from the scenario's profiles.  The measured channels the plant
+declares (``Plant.estimation.channels``) are compared as **bin means** (``bin_width``,
+default 1 s) with the model's noise-free sensor readings:
+
+    r_cb = (mean_b(y_c measured) - mean_b(y_c model)) / (sqrt(sigma_c^2 + q_c^2/12) / sqrt(n_cb))
+
+plus one prior residual per uncertain parameter (the healthy value's uniform prior,
+nominal +- tolerance, as a Gaussian of the same sd, in log space), minimised by
+``scipy.optimize.least_squares`` (trf, ``x_scale="jac"``).  The Jacobian comes from **one
+batched engine call per iteration**: the base world and one world per fitted quantity with
+that quantity perturbed (forward differences), all sharing the replayed inputs; a long log is
+stepped in segments chained by their final states (open loop and noise-free, the chained run
+is the same run) so that memory stays bounded.
+
+What it fits: the parameters with a healthy-value prior (log coordinates), the magnitudes of
+the scenario's candidate faults with their windows as given (linear; non-negative faults
+bounded at 0), and the initial values of the states ``Plant.estimation.initial`` names.  A
+fault and the parameter it shifts (a clog ``az13 - F_C13`` beside the uncertain ``az13``)
+trade off exactly along a ridge: the prior on the healthy value decides the split, and the
+Laplace covariance ``s^2 (J^T J)^-1`` (``s^2`` the reduced chi-square when above 1) says so:
+such a fault is ``determined_by = "prior"`` when the data alone (the prior rows left out of
+the information matrix) would leave its sd more than twice the posterior's.
+
+What it does not do (docs/abduction.md): multiple shooting.  A channel whose signal
+integrates another (the motor's angle) drifts in a free open-loop run; a plant leaves it out
+of ``estimation.channels`` and fits the channel it integrates.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from counterfault.abduction.problem import (
+    AbductionError,
+    Estimate,
+    FaultEstimate,
+    ParameterEstimate,
+    Prior,
+    Problem,
+)
+from counterfault.scm.interventions import Fault, World
+from counterfault.scm.model import Plant
+
+#: bytes of records one engine call may hold (segments are cut to stay below)
+SEGMENT_BYTES = 256e6
+#: the model's record rate is at most this [Hz] (a faster channel's bin mean is taken on it)
+MAX_RECORD_RATE = 1000.0
+#: relative forward-difference step of a fitted coordinate
+FD_STEP = 1e-6
+#: the prefix of a fitted initial state in ``Estimate.names``
+INITIAL = "initial."
+
+
+@dataclass(frozen=True)
+class _Drive:
+    """What replays the log: open-loop controllers (one per loop) and the exogenous inputs."""
+
+    controllers: tuple[Any, ...]
+    exogenous: Any
+    notes: tuple[str, ...]
+
+
+def _commands(problem: Problem) -> _Drive:
+    """Each loop's recorded command as an open-loop profile, refused when the log lacks it."""
+    from counterfault.control.controller import OpenLoop
+    from counterfault.control.profiles import Held
+    from counterfault.sim.engine import Exogenous
+
+    plant, log = problem.plant, problem.log
+    need = plant.estimation.required_inputs(plant)
+    notes: list[str] = []
+    ctl_rate = plant.sensor(plant.controlled).rate
+    profiles: dict[str, Any] = {}
+    missing: list[str] = []
+    for name in need:
+        if name in log.inputs:
+            continue
+        meas = [s for s in plant.sensors if s.signal == name and s.name in log.channels]
+        if name in plant.actuators and meas:
+            # the measured actuator, averaged over each control period (the command is held
+            # over it): the command up to the sensor's noise / sqrt(samples per period)
+            c = log.channels[meas[0].name]
+            k = np.floor((c.t - c.t[0]) * ctl_rate + 1e-6).astype(np.int64)
+            n = int(k[-1]) + 1
+            cnt = np.bincount(k, minlength=n)
+            keep = cnt > 0
+            mean = np.bincount(k, c.values, minlength=n)[keep] / cnt[keep]
+            profiles[name] = Held(c.t[0] + np.flatnonzero(keep) / ctl_rate, mean)
+            notes.append(
+                f"the log carries no command {name!r}: the plant is driven by the measured"
+                f" {meas[0].name!r} averaged over each control period"
+            )
+            continue
+        missing.append(name)
+    if missing:
+        raise AbductionError(
+            f"{log.source}: the log lacks {missing}, which estimation for {plant.name} needs:"
+            " a log must carry each loop's actuator command (the controller's output) and the"
+            f" inputs the plant file's [estimation] log_inputs names ({list(need)});"
+            f" the log has inputs {list(log.inputs)} and channels {list(log.channels)}"
+        )
+    for name in plant.actuators:
+        if name in log.inputs:
+            c = log.inputs[name]
+            profiles[name] = Held(c.t, c.values)
+            if len(c) > 1 and c.rate < ctl_rate * (1 - 1e-6):
+                notes.append(
+                    f"the log's command {name!r} is sampled at {c.rate:.6g} Hz, below the"
+                    f" controller's {ctl_rate:.6g} Hz: replayed held between its samples"
+                )
+    ctrls = []
+    for a in plant.actuators:
+        v = profiles[a].values
+        lim = float(np.max(np.abs(v))) * 2.0 + 1.0
+        ctrls.append(OpenLoop(voltage=profiles[a], u_max=lim, u_min=-lim))
+    inputs = dict(problem.profiles)
+    for name in plant.exogenous_inputs:
+        if name in log.inputs:
+            c = log.inputs[name]
+            inputs[name] = Held(c.t, c.values)
+    exo = Exogenous(inputs=inputs)
+    return _Drive(tuple(ctrls), exo, tuple(notes))
+
+
+@dataclass(frozen=True)
+class _Bins:
+    """The log's bin means of the fitted channels and their standard errors."""
+
+    B: float
+    n: int
+    t: np.ndarray  # bin starts [s]
+    mean: Mapping[str, np.ndarray]
+    sig: Mapping[str, np.ndarray]
+    use: Mapping[str, np.ndarray]  # bins with samples
+
+
+def _bin_index(t: np.ndarray, t0: float, B: float) -> np.ndarray:
+    # a sample instant k / rate lies a rounding below or above its true value: 1e-9 of a bin
+    return np.floor((t - t0) / B + 1e-9).astype(np.int64)
+
+
+def _measured_bins(problem: Problem, channels: Sequence[str]) -> _Bins:
+    from counterfault.abduction.problem import _sensor_table
+
+    B = float(problem.bin_width)
+    n = int(math.floor(problem.duration / B + 1e-9))
+    if n < 10:
+        raise AbductionError(
+            f"the log covers {n} bins of {B:g} s: at least 10 are needed for an estimate"
+            " (a longer log or a smaller abduction.bin_width)"
+        )
+    sig, quanta = _sensor_table(problem.plant, problem.sensors)
+    mean, se, use = {}, {}, {}
+    for c in channels:
+        if c not in problem.log.channels:
+            raise AbductionError(
+                f"{problem.log.source}: the log lacks channel {c!r}, which the fit compares"
+                f" (the plant's estimation.channels: {list(channels)})"
+            )
+        ch = problem.log.channels[c]
+        k = _bin_index(ch.t, problem.t0, B)
+        ok = (k >= 0) & (k < n)
+        cnt = np.bincount(k[ok], minlength=n).astype(float)
+        s = np.bincount(k[ok], ch.values[ok], minlength=n)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            m = s / cnt
+        scale = float(np.nanmax(np.abs(m))) if np.any(cnt > 0) else 1.0
+        floor = 1e-9 * max(scale, 1e-12)
+        noise = math.sqrt(sig[c] ** 2 + quanta[c] ** 2 / 12.0)
+        with np.errstate(divide="ignore"):
+            se[c] = np.maximum(noise / np.sqrt(np.maximum(cnt, 1.0)), floor)
+        use[c] = cnt > 0
+        mean[c] = np.where(cnt > 0, m, 0.0)
+    t = problem.t0 + B * np.arange(n)
+    return _Bins(B, n, t, mean, se, use)
+
+
+def _record_rate(plant: Plant, channels: Sequence[str], dt: float) -> float:
+    """The slowest rate that samples every fitted channel as often as it is measured, at most
+    :data:`MAX_RECORD_RATE` (and a whole number of steps of ``dt``)."""
+    rates = sorted({plant.sensor(c).rate for c in channels})
+    want = min(max(rates), MAX_RECORD_RATE)
+    for r in [want] + rates[::-1]:
+        d = 1.0 / (r * dt)
+        if abs(d - round(d)) <= 1e-6 * d and round(d) >= 1:
+            return r
+    return 1.0 / dt
+
+
+class _Model:
+    """Steps batches of candidate worlds over the log (segments chained) and bins them."""
+
+    def __init__(self, problem: Problem, drive: _Drive, bins: _Bins, channels: Sequence[str]):
+        from counterfault.sensors.measurement import SensorConfig
+        from counterfault.sim.engine import SimOptions
+
+        self.problem, self.drive, self.bins, self.channels = problem, drive, bins, channels
+        plant = problem.plant
+        self.rate = _record_rate(plant, channels, problem.dt)
+        base = problem.sensors if problem.sensors is not None else SensorConfig()
+        self.sensors = replace(base, noise=False)
+        self.options = SimOptions(
+            duration=bins.n * bins.B, dt=problem.dt, record_rate=self.rate, t0=problem.t0
+        )
+        self.calls = 0
+        self.checked = False
+        self._SimOptions = SimOptions
+
+    def run(self, worlds: Sequence[World], extra: Sequence[str] = ()) -> dict[str, np.ndarray]:
+        """Bin means (worlds x bins) of each fitted channel (``<sensor>_meas``, noise-free) and
+        of each state in ``extra``."""
+        from counterfault.sim.engine import simulate
+
+        plant = self.plant
+        cols = [f"{c}_meas" for c in self.channels] + list(extra)
+        W, B, n = len(worlds), self.bins.B, self.bins.n
+        per_s = W * (len(plant.state_names) + len(plant.actuators) + len(plant.sensors))
+        per_s *= self.rate * 8.0
+        seg_bins = max(1, int(SEGMENT_BYTES / max(per_s * B, 1.0)))
+        sums = {c: np.zeros((W, n)) for c in cols}
+        cnts = np.zeros(n)
+        ws = list(worlds)
+        done = 0
+        while done < n:
+            m = min(seg_bins, n - done)
+            opts = replace(
+                self.options,
+                t0=self.problem.t0 + done * B,
+                duration=m * B,
+                check_stability=not self.checked,
+            )
+            res = simulate(
+                plant,
+                ws,
+                controller=list(self.drive.controllers),
+                exogenous=self.drive.exogenous,
+                options=opts,
+                sensors=self.sensors,
+                nominal=self.problem.nominal,
+            )
+            self.checked = True
+            self.calls += 1
+            k = _bin_index(res.time, self.problem.t0, B)
+            ok = (k >= done) & (k < done + m)
+            kk = k[ok] - done
+            c_seg = np.bincount(kk, minlength=m).astype(float)
+            cnts[done : done + m] += c_seg
+            for c in cols:
+                idx = res.channels.index(c)
+                rec = res.records[:, idx, :][:, ok]
+                for w in range(W):
+                    sums[c][w, done : done + m] += np.bincount(kk, rec[w], minlength=m)
+            ws = [replace(w, initial=res.final(i)) for i, w in enumerate(ws)]
+            done += m
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return {c: sums[c] / cnts for c in cols}
+
+    @property
+    def plant(self) -> Plant:
+        return self.problem.plant
+
+
+@dataclass(frozen=True)
+class _Coords:
+    """The fitted quantities: names, how each maps to a value, where it sits in a world."""
+
+    names: tuple[str, ...]
+    kind: tuple[str, ...]  # "log" (a parameter), "linear" (a parameter), "fault", "initial"
+    x0: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    scale: np.ndarray  # typical size of each coordinate (finite-difference steps)
+
+    def values(self, x: np.ndarray, nominal: Mapping[str, float]) -> dict[str, float]:
+        v: dict[str, float] = {}
+        for n, k, xi in zip(self.names, self.kind, x, strict=True):
+            v[n] = float(nominal[n] * math.exp(xi)) if k == "log" else float(xi)
+        return v
+
+
+def _coords(problem: Problem, priors: Mapping[str, Prior]) -> _Coords:
+    plant, nominal = problem.plant, problem.nominal
+    names, kind, x0, lo, hi, scale = [], [], [], [], [], []
+    for p in plant.parameter_names:
+        if p not in priors:
+            continue
+        names.append(p)
+        if nominal[p] > 0:
+            kind.append("log")
+            x0.append(0.0)
+            lo.append(-np.inf)
+            hi.append(np.inf)
+            scale.append(1.0)
+        else:
+            kind.append("linear")
+            x0.append(float(nominal[p]))
+            lo.append(-np.inf)
+            hi.append(np.inf)
+            scale.append(max(abs(float(nominal[p])), 1e-6))
+    for f in problem.template.faults:
+        fd = plant.fault(f.id)
+        typ = abs(f.magnitude)
+        if fd.relative_to:
+            typ = max(typ, 0.01 * abs(float(nominal[fd.relative_to])))
+        typ = max(typ, 1e-9)
+        names.append(f.id)
+        kind.append("fault")
+        if fd.sign == "any":
+            x0.append(float(f.magnitude))
+            lo.append(-np.inf)
+        else:
+            # trf needs a start strictly inside the bounds
+            x0.append(max(float(f.magnitude), 0.01 * typ))
+            lo.append(0.0)
+        hi.append(np.inf)
+        scale.append(typ)
+    init = _default_initial(problem)
+    for s in plant.estimation.initial:
+        names.append(INITIAL + s)
+        kind.append("initial")
+        x0.append(init[s])
+        lo.append(-np.inf)
+        hi.append(np.inf)
+        scale.append(max(abs(init[s]) * 1e-3, 1e-9))
+    return _Coords(
+        tuple(names),
+        tuple(kind),
+        np.array(x0, dtype=float),
+        np.array(lo, dtype=float),
+        np.array(hi, dtype=float),
+        np.array(scale, dtype=float),
+    )
+
+
+def _default_initial(problem: Problem) -> dict[str, float]:
+    plant = problem.plant
+    init = dict(problem.template.initial or {})
+    u0 = {n: float(prof(problem.t0)) for n, prof in problem.profiles.items()}
+    for a in plant.actuators:
+        u0[a] = 0.0
+    for s in plant.state_names:
+        if s not in init:
+            init[s] = float(plant.initial[s](problem.nominal, u0))
+    return init
+
+
+def _world(
+    problem: Problem, coords: _Coords, x: np.ndarray, name: str
+) -> tuple[World, dict[str, float]]:
+    """The candidate world of coordinates ``x`` (parameters clipped to their sign)."""
+    plant, tpl = problem.plant, problem.template
+    v = coords.values(x, problem.nominal)
+    params = dict(tpl.parameters)
+    params.update({p: problem.nominal[p] for p in plant.parameter_names if p in problem.nominal})
+    for n, k in zip(coords.names, coords.kind, strict=True):
+        if k in ("log", "linear"):
+            params[n] = v[n]
+    for n in list(params):
+        try:
+            plant.parameter(n).check(params[n])
+        except ValueError:
+            params[n] = problem.nominal[n]
+    faults = []
+    for f in tpl.faults:
+        m = v.get(f.id, f.magnitude)
+        if plant.fault(f.id).sign != "any":
+            m = max(m, 0.0)
+        faults.append(Fault(f.id, m, f.start, f.end))
+    initial = dict(tpl.initial) if tpl.initial else None
+    fitted_init = {
+        n[len(INITIAL) :]: v[n]
+        for n, k in zip(coords.names, coords.kind, strict=True)
+        if k == "initial"
+    }
+    if fitted_init:
+        initial = {**_default_initial(problem), **(initial or {}), **fitted_init}
+    w = World(name, params, tuple(faults), tpl.interventions, group=0, initial=initial)
+    return w, v
+
+
+def fit(problem: Problem) -> Estimate:
+    """Estimate the factual plant of ``problem`` from its log (see the module docstring)."""
+    from scipy.optimize import least_squares
+
+    t_start = time.perf_counter()
+    plant = problem.plant
+    est_spec = plant.estimation
+    channels = est_spec.fit_channels(plant)
+    drive = _commands(problem)
+    bins = _measured_bins(problem, channels)
+    tol = dict(problem.tolerances)
+    priors = {p: Prior(float(problem.nominal[p]), t) for p, t in tol.items() if t > 0.0}
+    coords = _coords(problem, priors)
+    if not coords.names:
+        raise AbductionError(
+            f"nothing to estimate for {plant.name}: no candidate fault, no parameter with a"
+            " prior (estimation.priors or the plant's uncertain set) and no initial state"
+        )
+    model = _Model(problem, drive, bins, channels)
+    use = {c: bins.use[c] for c in channels}
+    prior_idx = [j for j, n in enumerate(coords.names) if n in priors]
+    prior_sd = np.array([priors[coords.names[j]].tolerance / math.sqrt(3.0) for j in prior_idx])
+    prior_lin = [coords.kind[j] == "linear" for j in prior_idx]
+
+    def prior_res(x: np.ndarray) -> np.ndarray:
+        out = []
+        for j, sd, lin in zip(prior_idx, prior_sd, prior_lin, strict=True):
+            n = coords.names[j]
+            if lin:
+                c = priors[n].center
+                out.append((x[j] - c) / max(abs(c) * sd, 1e-300))
+            else:
+                out.append(x[j] / sd)
+        return np.array(out, dtype=float)
+
+    def data_res(binned: Mapping[str, np.ndarray], w: int) -> np.ndarray:
+        parts = []
+        for c in channels:
+            r = (bins.mean[c] - binned[f"{c}_meas"][w]) / bins.sig[c]
+            parts.append(r[use[c]])
+        return np.concatenate(parts)
+
+    def clean(r: np.ndarray) -> np.ndarray:
+        return np.where(np.isfinite(r), np.clip(r, -1e12, 1e12), 1e12)
+
+    def steps(x: np.ndarray) -> np.ndarray:
+        return FD_STEP * np.maximum(np.abs(x), coords.scale)
+
+    cache: dict[bytes, np.ndarray] = {}
+
+    def simulate_set(xs: Sequence[np.ndarray]) -> list[np.ndarray]:
+        worlds = [_world(problem, coords, xi, f"w{j}")[0] for j, xi in enumerate(xs)]
+        try:
+            binned = model.run(worlds)
+        except Exception as exc:  # a trial step that leaves the physical range
+            from counterfault.sim.divergence import NonFiniteStateError
+
+            if not isinstance(exc, (NonFiniteStateError, ValueError, FloatingPointError)):
+                raise
+            return [np.full(sum(int(use[c].sum()) for c in channels), 1e12) for _ in xs]
+        return [data_res(binned, j) for j in range(len(xs))]
+
+    def resid(x: np.ndarray) -> np.ndarray:
+        key = x.tobytes()
+        if key not in cache:
+            cache[key] = simulate_set([x])[0]
+        return clean(np.concatenate([cache[key], prior_res(x)]))
+
+    def jac(x: np.ndarray) -> np.ndarray:
+        h = steps(x)
+        xs = [x]
+        for j in range(len(x)):
+            xj = x.copy()
+            # forward, or backward where the bound is near
+            if xj[j] + h[j] > coords.upper[j]:
+                h[j] = -h[j]
+            xj[j] += h[j]
+            xs.append(xj)
+        rs = simulate_set(xs)
+        cache[x.tobytes()] = rs[0]
+        base = clean(np.concatenate([rs[0], prior_res(x)]))
+        J = np.empty((base.size, len(x)))
+        for j in range(len(x)):
+            rj = clean(np.concatenate([rs[j + 1], prior_res(xs[j + 1])]))
+            J[:, j] = (rj - base) / h[j]
+        return J
+
+    x0 = np.clip(coords.x0, coords.lower, coords.upper)
+    bounded = bool(np.any(np.isfinite(coords.lower)) or np.any(np.isfinite(coords.upper)))
+    sol = least_squares(
+        resid,
+        x0,
+        jac=jac,
+        method="trf",
+        x_scale="jac",
+        bounds=(coords.lower, coords.upper) if bounded else (-np.inf, np.inf),
+        max_nfev=problem.max_iterations,
+    )
+    if sol.status <= 0 or not np.all(np.isfinite(sol.x)):
+        raise AbductionError(
+            f"the fit of {plant.name} to {problem.log.source} did not converge"
+            f" ({sol.message.rstrip('.')}; cost {sol.cost:.4g} after {sol.nfev} evaluations):"
+            " no estimate, no verdict"
+        )
+    x = sol.x
+    Jm = jac(x)
+    r_data = cache[x.tobytes()]
+    n_data = r_data.size
+    chi2 = float(np.sum(r_data**2))
+    s2 = max(1.0, chi2 / max(n_data - len(x), 1))
+    H = Jm.T @ Jm
+    # inverted in coordinates scaled to unit curvature: the quantities differ by many orders
+    # of magnitude (a leak area in m^2 beside log-parameters), and a pseudo-inverse of the
+    # raw matrix would cut a direction only the priors close (its variance set to 0, not
+    # large)
+    d = np.sqrt(np.maximum(np.diag(H), 1e-300))
+    cov = np.linalg.pinv(H / np.outer(d, d)) / np.outer(d, d) * s2
+    cov = 0.5 * (cov + cov.T)
+    sd_x = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    # what the data alone determine: the information of the data residuals only (the prior
+    # rows left out), regularised so that a ridge the priors close shows as a huge sd
+    Jd = Jm[:n_data]
+    Hd = (Jd.T @ Jd) / np.outer(d, d) + 1e-12 * np.eye(len(x))
+    try:
+        sd_data = np.sqrt(np.clip(np.diag(np.linalg.inv(Hd)) / d**2 * s2, 0.0, None))
+    except np.linalg.LinAlgError:
+        sd_data = np.full(len(x), np.inf)
+    v = coords.values(x, problem.nominal)
+
+    # per-channel fit, the model's bin means, hidden states and their band
+    report = tuple(s for s in est_spec.report if s in plant.state_names)
+    rng = np.random.default_rng(problem.seed)
+    draws = [rng.multivariate_normal(x, cov, method="eigh") for _ in range(problem.band_samples)]
+    draws = [np.clip(d, coords.lower, coords.upper) for d in draws]
+    worlds = [_world(problem, coords, xi, f"b{j}")[0] for j, xi in enumerate([x] + draws)]
+    try:
+        binned = model.run(worlds, extra=report)
+    except Exception:  # a draw that diverges: the MAP alone, the band left open
+        binned = model.run(worlds[:1], extra=report)
+    fit_rms: dict[str, float] = {}
+    series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for c in channels:
+        model_c = binned[f"{c}_meas"][0]
+        r = ((bins.mean[c] - model_c) / bins.sig[c])[use[c]]
+        fit_rms[c] = float(np.sqrt(np.mean(r**2))) if r.size else math.nan
+        series[c] = (np.where(use[c], bins.mean[c], np.nan), model_c)
+    hidden = {}
+    with np.errstate(invalid="ignore"):
+        for s in report:
+            arr = binned[s]
+            lo_, hi_ = (
+                (np.percentile(arr[1:], 2.5, axis=0), np.percentile(arr[1:], 97.5, axis=0))
+                if arr.shape[0] > 1
+                else (np.full(bins.n, np.nan), np.full(bins.n, np.nan))
+            )
+            hidden[s] = np.vstack([lo_, arr[0], hi_])
+
+    parameters: dict[str, ParameterEstimate] = {}
+    faults: dict[str, FaultEstimate] = {}
+    for j, (n, k) in enumerate(zip(coords.names, coords.kind, strict=True)):
+        if k in ("log", "linear"):
+            sd = v[n] * sd_x[j] if k == "log" else sd_x[j]
+            pr = priors.get(n)
+            by = "data" if pr is None or sd < 0.5 * pr.sd else "prior"
+            parameters[n] = ParameterEstimate(v[n], float(sd), by, pr)
+        elif k == "initial":
+            parameters[n] = ParameterEstimate(v[n], float(sd_x[j]), "data", None)
+    for j, (n, k) in enumerate(zip(coords.names, coords.kind, strict=True)):
+        if k != "fault":
+            continue
+        fd = plant.fault(n)
+        mag = v[n] if fd.sign == "any" else max(v[n], 0.0)
+        sd = float(sd_x[j])
+        # the priors decide when they at least halve the sd the data alone would leave
+        by = "prior" if float(sd_data[j]) > 2.0 * sd else "data"
+        active = not (by == "data" and abs(mag) < 2.0 * sd)
+        if fd.sign != "any" and mag <= 0.0:
+            active = False
+        faults[n] = FaultEstimate(n, mag, 0.0, mag, sd, by, active, None)
+    notes = list(drive.notes) + _collinear_notes(coords, cov)
+    return Estimate(
+        plant=plant,
+        names=coords.names,
+        x=x,
+        cov=cov,
+        nominal=dict(problem.nominal),
+        priors=priors,
+        parameters=parameters,
+        faults=faults,
+        fit=fit_rms,
+        adequacy_limit=problem.adequacy_limit,
+        hidden_t=bins.t,
+        hidden=hidden,
+        template=problem.template,
+        series=series,
+        notes=tuple(notes),
+        seconds=time.perf_counter() - t_start,
+        nfev=int(sol.nfev),
+        bin_width=bins.B,
+        method="generic",
+        coords=dict(zip(coords.names, coords.kind, strict=True)),
+        engine_calls=model.calls,
+    )
+
+
+def _collinear_notes(coords: _Coords, cov: np.ndarray) -> list[str]:
+    """A pair of faults the log cannot tell apart: their posterior correlation near -1 (one
+    grows as the other shrinks: only their combined effect is seen)."""
+    out = []
+    fj = [j for j, k in enumerate(coords.kind) if k == "fault"]
+    sd = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
+    for a in range(len(fj)):
+        for b in range(a + 1, len(fj)):
+            i, j = fj[a], fj[b]
+            rho = cov[i, j] / (sd[i] * sd[j])
+            if abs(rho) > 0.95:
+                out.append(
+                    f"{coords.names[i]} and {coords.names[j]} act alike on this log (posterior"
+                    f" correlation {rho:+.2f}): only their combined effect is determined, their"
+                    " split rests on the priors"
+                )
+    return out

@@ -1,0 +1,241 @@
+"""The generic estimator: any plant estimated from a log through its own mechanisms.
+
+The truth is a simulation of the closed loop (the scenario's plant, its noise); the analyst sees
+the measured channels, the known inputs and each loop's recorded command, and fits the plant
+replayed open loop from those commands.  Tolerances: a fault size must lie within two of its
+own standard deviations of the truth (the Laplace sd is what the estimate promises); a
+verdict must equal the true plant's (the same necessity for every symptom).
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from counterfault.abduction.estimate import AbductionError, abduce
+from counterfault.abduction.log import Log
+from counterfault.io.scenario import load_scenario, parse_scenario
+from counterfault.sim.engine import simulate
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+
+def truth_log(case, rate: float) -> Log:
+    """The log of the case's factual world, recorded at ``rate`` [Hz]."""
+    res = simulate(
+        case.plant,
+        [case.factual],
+        controller=case.controller,
+        exogenous=case.exogenous,
+        options=replace(case.options, record_rate=rate),
+        sensors=case.sensors,
+        seeds=(case.seed,),
+        nominal=case.nominal,
+    )
+    return Log.from_result(res, 0)
+
+
+def tank_case(faults: list[dict], name: str = "tank-test"):
+    from counterfault.io.builtin import builtin_path
+
+    data = tomllib.loads(builtin_path("three-tank").read_text())
+    data["name"] = name
+    data["faults"] = faults
+    data.pop("robustness", None)
+    return parse_scenario(data).case()
+
+
+@pytest.fixture(scope="module")
+def tank():
+    sc = load_scenario("three-tank")
+    case = sc.case()
+    log = truth_log(case, 10.0)
+    return case, log, abduce(case, log)
+
+
+def test_given_a_three_tank_log_then_leak_and_clog_sizes_are_within_two_sd(tank):
+    case, _, est = tank
+    assert est.method == "generic" and est.adequate
+    truth = {f.id: f.magnitude for f in case.factual.faults}
+    for fid, fe in est.faults.items():
+        assert fe.active
+        assert abs(fe.magnitude - truth[fid]) <= 2.0 * fe.sd, (fid, fe, truth[fid])
+    # the levels scale with A, the pump gains and the pipe areas together: only ratios are
+    # seen, so the absolute sizes rest on the priors, and the estimate says so
+    assert {fe.determined_by for fe in est.faults.values()} == {"prior"}
+    # every channel explained to its noise
+    assert all(0.5 < v < 1.5 for v in est.fit.values()), est.fit
+
+
+def test_given_a_three_tank_log_then_the_verdicts_are_the_true_plants(tank):
+    from counterfault.abduction.counterfactual import explain_log
+    from counterfault.responsibility.analysis import explain
+
+    case, log, est = tank
+    ex = explain_log(case, log, estimate=est, samples=4, record_rate=None)
+    true = {(tuple(v.removed), v.symptom): v.necessary for v in explain(case).verdicts}
+    got = {(tuple(p.verdict.removed), p.verdict.symptom): p.verdict.necessary for p in ex.verdicts}
+    assert got == true
+    assert true[(("F_L3",), "low_level_3")] and not true[(("F_C13",), "low_level_3")]
+
+
+def test_given_a_sensor_bias_then_it_is_found_and_an_absent_candidate_is_inactive():
+    truth = tank_case([{"id": "F_S1", "magnitude": 0.02, "start": 300.0}])
+    # the analyst's candidates: the bias and a pump-gain loss that is not there
+    analyst = tank_case(
+        [
+            {"id": "F_S1", "magnitude": 0.01, "start": 300.0},
+            {"id": "F_P1", "relative": 0.1, "start": 300.0},
+        ]
+    )
+    log = truth_log(truth, 10.0)
+    est = abduce(analyst, log)
+    assert est.adequate, est.fit
+    s1, p1 = est.faults["F_S1"], est.faults["F_P1"]
+    assert abs(s1.magnitude - 0.02) <= 2.0 * s1.sd and s1.active
+    assert s1.determined_by == "data"  # a bias in metres: no parameter trades off with it
+    assert not p1.active and p1.magnitude <= 2.0 * p1.sd
+
+
+def test_a_log_without_the_commands_is_refused_naming_them(tank):
+    case, log, _ = tank
+    bare = Log(log.source, log.channels, {k: v for k, v in log.inputs.items() if k != "q2"})
+    with pytest.raises(AbductionError, match=r"the log lacks \['q2'\].*actuator command"):
+        abduce(case, bare)
+
+
+def test_a_fit_that_does_not_converge_is_refused_with_its_cost(tank):
+    case, log, _ = tank
+    with pytest.raises(AbductionError, match=r"did not converge.*cost .* after 1 evaluations"):
+        abduce(case, log, max_iterations=1)
+
+
+# -- a plant none of the built-in code knows ------------------------------------------------
+MSD = """
+name = "mass_spring"
+doc = "a mass on a spring and a damper, pushed by a force actuator"
+uncertain = ["m", "k", "c"]
+
+[parameters.m]
+default = 1.0
+unit = "kg"
+[parameters.k]
+default = 40.0
+unit = "N/m"
+[parameters.c]
+default = 2.0
+unit = "N*s/m"
+
+[inputs.F]
+unit = "N"
+
+[states.x]
+unit = "m"
+derivative = "v"
+[states.v]
+unit = "m/s"
+derivative = "(F - (k - F_k) * x - (c + F_c) * v) / m"
+
+[faults.F_k]
+description = "a weakened spring: k -> k - F_k"
+mechanism = "v"
+unit = "N/m"
+relative_to = "k"
+limit = ["k", 1.0]
+[faults.F_c]
+description = "a worn bearing: extra damping"
+mechanism = "v"
+unit = "N*s/m"
+relative_to = "c"
+
+[sensors.x]
+signal = "x"
+rate = 100.0
+sigma = 1e-4
+unit = "m"
+[sensors.v]
+signal = "v"
+rate = 100.0
+sigma = 1e-3
+unit = "m/s"
+
+[[loops]]
+actuator = "F"
+sensor = "x"
+
+[symptoms]
+[[symptoms.events]]
+event = "overshoot"
+kind = "above"
+signal = "x"
+limit = 0.0125
+name = "x_max"
+margin = 0.0005
+symptom = "overshoot"
+words = "the mass overshooting"
+unit = "m"
+
+[estimation]
+report = ["x"]
+"""
+
+MSD_SCENARIO = """
+name = "msd-test"
+plant = "{plant}"
+duration = 60.0
+dt = 0.001
+seed = 3
+reference = {{ kind = "sine", amplitude = 0.01, frequency = 0.2 }}
+
+[controller]
+kind = "pi"
+kp = 200.0
+ki = 400.0
+u_max = 50.0
+inertia_feedforward = false
+
+[[faults]]
+id = "F_k"
+relative = 0.5
+start = 10.0
+
+[[faults]]
+id = "F_c"
+relative = 1.0
+start = 10.0
+
+[simulation]
+record_rate = 100.0
+
+[analysis]
+removals = "each_active"
+record_rate = 100.0
+"""
+
+
+def test_a_plant_only_the_test_declares_estimates_and_explains_from_a_log(tmp_path):
+    from counterfault.abduction.counterfactual import explain_log
+    from counterfault.responsibility.analysis import explain
+
+    (tmp_path / "msd.toml").write_text(MSD)
+    (tmp_path / "msd-test.toml").write_text(MSD_SCENARIO.format(plant=tmp_path / "msd.toml"))
+    case = load_scenario(tmp_path / "msd-test.toml").case()
+    log = truth_log(case, 100.0)
+    est = abduce(case, log)
+    assert est.method == "generic" and est.adequate, est.fit
+    truth = {f.id: f.magnitude for f in case.factual.faults}
+    for fid, fe in est.faults.items():
+        assert abs(fe.magnitude - truth[fid]) <= 2.0 * fe.sd, (fid, fe, truth[fid])
+    assert set(est.hidden) == {"x"} and est.hidden["x"].shape == (3, len(est.hidden_t))
+    band = est.hidden["x"]
+    assert np.all(band[0] <= band[1] + 1e-12) and np.all(band[1] <= band[2] + 1e-12)
+    ex = explain_log(case, log, estimate=est, samples=4, record_rate=None)
+    true = {(tuple(v.removed), v.symptom): v.necessary for v in explain(case).verdicts}
+    got = {(tuple(p.verdict.removed), p.verdict.symptom): p.verdict.necessary for p in ex.verdicts}
+    assert got == true
