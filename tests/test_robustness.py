@@ -660,7 +660,7 @@ def test_an_abduction_summary_without_a_miss_is_strict_json_and_says_so(tmp_path
             f"truth[{c.key}]": [True, False],
             f"probability[{c.key}]": [1.0, 0.0],
             f"robust[{c.key}]": [True, True],
-            "Tw_rms_err_C": [0.1, 0.2],
+            "hidden_rms_err[T_w]": [0.1, 0.2],
         }
     )
     res = StudyResult("overheating", "abduction", 0.25, 2, ("k",), (c,), 2, table)

@@ -40,10 +40,13 @@ def _checked_log(log: Any, case: Case, columns: Any = None) -> Any:
     elif columns is not None:
         raise ValueError("columns applies to a log file, not to a Log object")
     plant = case.plant
+    # the reduced model reads the controlled channel at the controller's rate; the generic
+    # estimator bins whatever rate a channel has
+    fast = plant.estimation.reduced_model is not None
     log.check(
         plant,
         duration=case.options.t0 + case.options.duration,
-        controller_rate=plant.sensor(plant.controlled).rate,
+        controller_rate=plant.sensor(plant.controlled).rate if fast else None,
         require=[s.name for s in plant.sensors],
     )
     return log

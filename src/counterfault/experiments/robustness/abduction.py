@@ -32,8 +32,22 @@ from counterfault.responsibility.analysis import compare, simulate_comparison
 from counterfault.responsibility.worlds import factual_with_parameters
 from counterfault.sim.divergence import NonFiniteStateError
 
-#: the log's recording rate [Hz] (every measured channel, the 10 kHz ones subsampled)
+#: the log's recording rate is at most this [Hz] (faster channels subsampled)
 LOG_RATE = 1000.0
+
+
+def log_rate(plant: Any, dt: float) -> float:
+    """The rate the real plant's log is recorded at [Hz]: its fastest sensor's, at most
+    :data:`LOG_RATE`, and a whole number of steps of ``dt`` (the motor: 1 kHz, the
+    three-tank: its sensors' 10 Hz)."""
+    rates = sorted({s.rate for s in plant.sensors} | {LOG_RATE}, reverse=True)
+    for r in rates:
+        if r > LOG_RATE:
+            continue
+        d = 1.0 / (r * dt)
+        if round(d) >= 1 and abs(d - round(d)) <= 1e-6 * d:
+            return r
+    return 1.0 / dt
 
 
 class _Pending:
@@ -46,7 +60,7 @@ class _Pending:
         self.plan: LogComparison | None = None
         self.analyst_seed = int((seed + 0x5EED) % (2**63))
         self.est: Any = None
-        self.true_Tw: np.ndarray | None = None
+        self.true_hidden: dict[str, np.ndarray] = {}
         self.t_rec: np.ndarray | None = None
 
 
@@ -80,7 +94,8 @@ def abduction_rows(
         if nxt is not None and nxt.i not in rows:
             res = parts["truth"]
             nxt.truth = _sub(replace(res, records=None), list(range(len(truth_worlds))))
-            nxt.true_Tw = res.channel("T_w", 0).copy()  # not a view holding every record
+            # not views holding every record
+            nxt.true_hidden = {h: res.channel(h, 0).copy() for h in runner.study.hidden_states()}
             nxt.t_rec = res.time
             log = Log.from_result(res, 0)
             del res, parts  # the records: the log holds what the analyst sees
@@ -133,7 +148,9 @@ def _step(
         # ~20 % less stepping; its kernel, compiled once per machine and cached, serves
         # every call of every run
         options = replace(
-            case.options, record_rate=LOG_RATE if recording else None, fold_absent=True
+            case.options,
+            record_rate=log_rate(case.plant, case.options.dt) if recording else None,
+            fold_absent=True,
         )
         return simulate_comparison(
             case, worlds, options, [seed for *_, seed in chosen], record_worlds=int(recording)
@@ -197,7 +214,7 @@ def _score(runner: Any, run: _Pending, res: Any) -> dict[str, Any]:
     """The row of ``run`` from its analyst worlds' result ``res`` and its truth."""
     study, case = runner.study, runner.case
     est, plan = run.est, run.plan
-    assert plan is not None and run.true_Tw is not None and run.t_rec is not None
+    assert plan is not None and run.t_rec is not None
     ex = plan.score(replace(res, records=None))
     truth = compare(case.name, run.truth, case.settings, case.symptoms)
     branches = list(ex.explanation.branches) + list(truth.branches)
@@ -210,14 +227,16 @@ def _score(runner: Any, run: _Pending, res: Any) -> dict[str, Any]:
         )
         row[f"probability[{c.key}]"] = float(pv.probability)
         row[f"robust[{c.key}]"] = bool(pv.robust)
-    # the estimate's hidden winding temperature against the truth, bin by bin
+    # the estimate's hidden states (the motor's winding temperature) against the truth, bin
+    # by bin
     B = est.bin_width
     n = len(est.hidden_t)
-    k = np.floor(run.t_rec / B).astype(np.int64)
-    ok = k < n
-    tb = np.bincount(k[ok], weights=run.true_Tw[ok], minlength=n) / np.maximum(
-        np.bincount(k[ok], minlength=n), 1
-    )
-    row["Tw_rms_err_C"] = float(np.sqrt(np.mean((est.hidden["T_w"][1] - tb) ** 2)))
+    k = np.floor((run.t_rec - est.hidden_t[0]) / B).astype(np.int64)
+    ok = (k >= 0) & (k < n)
+    cnt = np.maximum(np.bincount(k[ok], minlength=n), 1)
+    for h, true in run.true_hidden.items():
+        tb = np.bincount(k[ok], weights=true[ok], minlength=n) / cnt
+        err = est.hidden[h][1] - tb if h in est.hidden else np.full(n, np.nan)
+        row[f"hidden_rms_err[{h}]"] = float(np.sqrt(np.mean(err**2)))
     row["fit_worst"] = float(max(est.fit.values())) if est.fit else math.nan
     return row

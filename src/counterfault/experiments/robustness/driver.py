@@ -231,6 +231,7 @@ def run_study(
         out=Path(out) if out is not None else None,
         resumed=resumed,
         elapsed_s=time.perf_counter() - t_start,
+        hidden_units=study.hidden_units() if mode == "abduction" else {},
     )
     if store is not None:
         store.write_json(store.SUMMARY, result.to_dict())

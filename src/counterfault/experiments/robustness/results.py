@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -57,6 +58,8 @@ class StudyResult:
     out: Path | None = None
     resumed: int = 0
     elapsed_s: float = math.nan
+    #: the unit of each hidden state an abduction study scores (``hidden_rms_err[<state>]``)
+    hidden_units: Mapping[str, str] = field(default_factory=dict)
 
     @property
     def succeeded(self) -> int:
@@ -120,8 +123,16 @@ class StudyResult:
             "misses": miss,
             "misses_flagged": miss_fr / miss if miss else None,  # no miss: nothing to flag
             "brier": se / n if n else math.nan,
-            "Tw_rms_err_C_median": float(t["Tw_rms_err_C"].median()) if len(t) else math.nan,
-            "Tw_rms_err_C_max": float(t["Tw_rms_err_C"].max()) if len(t) else math.nan,
+            "hidden_rms_err": {
+                h: {
+                    "unit": self.hidden_units.get(h, ""),
+                    "median": float(t[col].median()) if len(t) else math.nan,
+                    "max": float(t[col].max()) if len(t) else math.nan,
+                }
+                for col in self.table.columns
+                if col.startswith("hidden_rms_err[")
+                for h in [col[len("hidden_rms_err[") : -1]]
+            },
         }
 
     def to_dict(self) -> dict[str, Any]:
@@ -181,9 +192,12 @@ class StudyResult:
             out.append(
                 f"verdict probabilities: fragile {cal['fragile_rate']:.1%} of"
                 f" {cal['verdicts']}, agreement among robust {cal['robust_agreement']:.1%}"
-                f" {_keep(f'(95% CI {a:.1%} - {b:.1%})')}, {flagged}, Brier {cal['brier']:.3f};"
-                f" T_w RMS error median {cal['Tw_rms_err_C_median']:.2f} degC,"
-                f" max {cal['Tw_rms_err_C_max']:.2f} degC"
+                f" {_keep(f'(95% CI {a:.1%} - {b:.1%})')}, {flagged}, Brier {cal['brier']:.3f}"
+                + "".join(
+                    f"; {h} RMS error median {e['median']:.3g}, max {e['max']:.3g}"
+                    f" {'K' if e['unit'] == 'K' else e['unit']}".rstrip()
+                    for h, e in cal["hidden_rms_err"].items()
+                )
             )
         failed = self.failed
         if failed:

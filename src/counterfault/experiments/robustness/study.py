@@ -125,6 +125,16 @@ class _Study:
         negative = ["+".join(s) for s in sets if not set(s) & active]
         return branches, removals, negative, list(case.plant.symptoms.scored_events(case.symptoms))
 
+    def hidden_states(self) -> tuple[str, ...]:
+        """The hidden states an abduction run scores against the truth (the plant's
+        ``estimation.report`` states)."""
+        plant = self.scenario.build_plant()
+        return tuple(s for s in plant.estimation.report if s in plant.state_names)
+
+    def hidden_units(self) -> dict[str, str]:
+        plant = self.scenario.build_plant()
+        return {s.name: s.unit for s in plant.states if s.name in self.hidden_states()}
+
     def columns(self) -> list[tuple[str, str]]:
         branches, removals, negative, evs = self.layout()
         cols = [("run", "int"), ("seed", "int"), ("status", "str"), ("success", "bool")]
@@ -135,7 +145,8 @@ class _Study:
         if self.mode == "abduction":
             cols += [(f"probability[{c.key}]", "float") for c in self.criteria]
             cols += [(f"robust[{c.key}]", "bool") for c in self.criteria]
-            cols += [("Tw_rms_err_C", "float"), ("fit_worst", "float")]
+            cols += [(f"hidden_rms_err[{h}]", "float") for h in self.hidden_states()]
+            cols += [("fit_worst", "float")]
         cols.append(("reason", "str"))
         sym = self.scenario.build_plant().symptoms  # the plant's per-world scores and drops
         for b in branches:
