@@ -24,6 +24,8 @@ _API = {
     "Explanation": "counterfault.responsibility.analysis",
     "abduce": "counterfault.api",
     "explain_log": "counterfault.abduction.counterfactual",
+    "isolability": "counterfault.api",
+    "IsolabilityResult": "counterfault.diagnosis.isolability",
     "simulate": "counterfault.sim.engine",
     "SimOptions": "counterfault.sim.engine",
     "Exogenous": "counterfault.sim.engine",

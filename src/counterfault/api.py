@@ -7,7 +7,7 @@ They sit above ``counterfault.io`` (which reads files) and the domain (which tak
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from counterfault.io.scenario import Scenario, load_scenario
@@ -137,3 +137,84 @@ def explain(
         counterfactual_parameters=counterfactual_parameters,
         seed=seed,
     )
+
+
+def _plant_or_case(target: Any) -> Any:
+    """A Plant (structural part only) or a Case (with the quantitative part) from any form:
+    a Plant, a Case, a Scenario, a built-in plant or scenario name, a plant or scenario file."""
+    from counterfault.scm.model import Plant
+
+    if isinstance(target, (Plant, Case)):
+        return target
+    if isinstance(target, Scenario):
+        return target.case()
+    if not isinstance(target, (str, os.PathLike)):
+        raise TypeError(
+            "isolability: give a plant or a scenario (a Plant, a Case, a Scenario, a name or a"
+            f" file), got {type(target).__name__}"
+        )
+    from counterfault.io.builtin import builtin_names
+    from counterfault.io.plantfile import builtin_plants, load_plant_file
+
+    spec = os.fspath(target)
+    if spec in builtin_plants():
+        return builtin_plants()[spec]()
+    if spec in builtin_names():
+        return load_scenario(spec).case()
+    if os.path.isfile(spec):
+        try:
+            import tomllib
+        except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+            import tomli as tomllib
+
+        try:
+            with open(spec, "rb") as fh:
+                data = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{spec}: not valid TOML: {exc}") from None
+        if "states" in data:  # a plant file declares states; a scenario never does
+            return load_plant_file(spec)
+        return load_scenario(spec).case()
+    raise ValueError(
+        f"{spec!r} is neither a built-in plant ({sorted(builtin_plants())}), a built-in scenario"
+        f" ({builtin_names()}), nor a plant or scenario file"
+    )
+
+
+def isolability(
+    target: Any,
+    *,
+    sensors: Sequence[str] | None = None,
+    unknown_inputs: Sequence[str] = (),
+    quantitative: bool = True,
+    bin_seconds: float = 1.0,
+    false_alarm: float = 0.01,
+    detection: float = 0.99,
+    progress: Callable[[int, int], None] | None = None,
+) -> Any:
+    """Which faults ``sensors`` (default all of the plant's) can detect and tell apart:
+    an :class:`~counterfault.diagnosis.isolability.IsolabilityResult`.
+
+    ``target`` is a plant (a Plant, a built-in plant name, a plant file: the structural part
+    only) or a scenario (a Case, a Scenario, a built-in name, a file: the structural part for
+    its plant, and, with ``quantitative``, the minimum detectable sizes and distinguishability
+    for its experiment).  ``unknown_inputs`` are exogenous inputs not known to the diagnoser
+    (e.g. an unmeasured load)."""
+    from counterfault.diagnosis.isolability import analyse_case, structural
+
+    obj = _plant_or_case(target)
+    if isinstance(obj, Case):
+        if quantitative:
+            return analyse_case(
+                obj,
+                sensors,
+                unknown_inputs,
+                bin_seconds=bin_seconds,
+                false_alarm=false_alarm,
+                detection=detection,
+                progress=progress,
+            )
+        from dataclasses import replace
+
+        return replace(structural(obj.plant, sensors, unknown_inputs), scenario=obj.name)
+    return structural(obj, sensors, unknown_inputs)

@@ -595,6 +595,62 @@ def robustness(
 
 
 @app.command()
+def isolability(
+    target: Annotated[
+        str,
+        typer.Argument(
+            help="plant (built-in name or plant file: structural part only) or scenario"
+            " (built-in name or file: adds the quantitative part for its experiment)"
+        ),
+    ],
+    sensors: Annotated[
+        str | None, typer.Option(help="comma-separated sensors to use (default: all)")
+    ] = None,
+    unknown_inputs: Annotated[
+        str | None,
+        typer.Option("--unknown-inputs", help="comma-separated exogenous inputs not known"),
+    ] = None,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="print one JSON object on stdout")
+    ] = False,
+    out_dir: Annotated[
+        Path | None, typer.Option("--out", help="write isolability.json and isolability.md here")
+    ] = None,
+) -> None:
+    """Which faults the sensors can detect and tell apart: structural classes, the isolability
+    matrix, one-sensor suggestions; for a scenario also minimum detectable sizes and the
+    distinguishability of each pair in its experiment."""
+    from counterfault.api import isolability as _isolability
+
+    def names(v: str | None, what: str) -> list[str] | None:
+        if v is None:
+            return None
+        got = [n.strip() for n in v.split(",")]
+        if not all(got):
+            raise ValueError(f"{what} {v!r}: an empty name; give names separated by commas")
+        return got
+
+    _check_out(out_dir)
+    with _user_errors(), _progress("isolability", not as_json) as cb:
+        result = _isolability(
+            target,
+            sensors=names(sensors, "--sensors"),
+            unknown_inputs=names(unknown_inputs, "--unknown-inputs") or (),
+            progress=cb,
+        )
+    with _user_errors():
+        from counterfault.report.isolability import render, write_all
+
+        if out_dir is not None:
+            for p in write_all(result, out_dir):
+                err.print(f"wrote {p}", highlight=False, markup=False)
+    if as_json:
+        print(_dumps(result.to_dict()))
+    else:
+        render(result, out)
+
+
+@app.command()
 def plants() -> None:
     """List the built-in plants (a scenario names one with plant = "NAME", or a plant file)."""
     from counterfault.io.plantfile import builtin_plants
