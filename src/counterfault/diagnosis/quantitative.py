@@ -278,6 +278,16 @@ def analyse(
         raise QuantitativeError(
             f"bin_seconds {bin_seconds:g} s is longer than the experiment ({duration:g} s)"
         )
+    notes: list[str] = []
+    # the actuator commands are known to the diagnoser (as in the structural part): each is a
+    # channel, through its sensor where the plant has one
+    act_sensor = {
+        a: next((s.name for s in plant.sensors if s.signal == a), None) for a in plant.actuators
+    }
+    added = [s for s in act_sensor.values() if s is not None and s not in used]
+    if added:
+        notes.append(f"sensor(s) {added} of the actuator command(s) added: the commands are known")
+    used = used + added
     table = case.sensors.table(plant)
     sigma_eff: dict[str, float] = {}
     for k, s in enumerate(plant.sensors):
@@ -289,7 +299,6 @@ def analyse(
                     f"sensor {s.name}: no noise and no quantum (sigma 0): a noise-free channel"
                     " detects any fault of any size; nothing to whiten by"
                 )
-    notes: list[str] = []
     healthy = case.factual.without([f.id for f in case.factual.faults], name="healthy")
     healthy = replace(healthy, removed=())
     worlds = [healthy]
@@ -337,6 +346,7 @@ def analyse(
     edges[-1] = min(edges[-1], opts.t0 + duration)
     widths = np.diff(edges)
     channels, rows = [], []
+    n_per_rows, sigma_rows = [], []
     for sname in used:
         sig = plant.sensor(sname).signal
         if sig not in res.channels:
@@ -344,14 +354,40 @@ def analyse(
             continue
         channels.append(sname)
         rows.append(res.channels.index(sig))
+        n_per_rows.append(plant.sensor(sname).rate * widths)
+        sigma_rows.append(sigma_eff[sname])
+    control_rate = plant.sensor(plant.controlled).rate
+    for a, sname in act_sensor.items():
+        if sname is not None:
+            continue
+        # a command without a sensor: known exactly, but it carries the measurement noise the
+        # controller feeds back; whiten it by that (the healthy command's spread in a bin)
+        k = res.channels.index(a)
+        m = _bin_means(res.time, res.records[0:1, k : k + 1, :], opts.t0, bin_seconds, nb)
+        m2 = _bin_means(res.time, res.records[0:1, k : k + 1, :] ** 2, opts.t0, bin_seconds, nb)
+        spread = float(np.sqrt(np.nanmedian(np.maximum(m2 - m * m, 0.0))))
+        if not spread > 0:
+            notes.append(f"command {a}: no noise reaches it (no spread in a bin); left out")
+            continue
+        name = f"command:{a}"
+        channels.append(name)
+        rows.append(k)
+        n_per_rows.append(control_rate * widths)
+        sigma_rows.append(spread)
+        sigma_eff[name] = spread
+        notes.append(
+            f"{name}: the actuator has no sensor; the command is whitened by the measurement"
+            f" noise the controller feeds into it (its healthy spread in a bin, {spread:.3g}),"
+            " its samples taken as independent"
+        )
     if not channels:
         raise QuantitativeError("none of the sensors reads a signal that a fault can move")
     rec = res.records[:, rows, :]  # worlds x channels x samples
     means = _bin_means(res.time, rec, opts.t0, bin_seconds, nb)
     if np.isnan(means).any():
         raise QuantitativeError("a bin holds no recorded sample; use longer bins")
-    n_per = np.array([[plant.sensor(c).rate * w for w in widths] for c in channels])
-    weight = np.sqrt(n_per) / np.array([sigma_eff[c] for c in channels])[:, None]
+    n_per = np.array(n_per_rows)
+    weight = np.sqrt(n_per) / np.array(sigma_rows)[:, None]
     S = np.stack(
         [((means[k + 1] - means[0]) / used_steps[f]) * weight for k, f in enumerate(flist)]
     )  # faults x channels x bins
@@ -411,8 +447,9 @@ def analyse(
             " (quantum/sqrt(12)) and switched off in the sensitivity run"
         )
     notes.append(
-        "the actuator command moves with the fault (closed loop); its sensor counts as an"
-        " independent channel, as in the estimator's fit"
+        "closed loop: the actuator command moves with the fault and counts as a channel of its"
+        " own with independent noise (as in an equation-error fit of bin means), which is not"
+        " exactly the information of the measurements given the command"
     )
     return QuantitativeIsolability(
         scenario=case.name,

@@ -1,0 +1,132 @@
+"""Quantitative isolability: whitened signatures from one engine call, minimum detectable sizes
+(sqrt(lambda) / ||S||) and the distinguishability of FMF1 and FMF2 at one speed and with a
+reversing speed."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+
+import pytest
+from typer.testing import CliRunner
+
+from counterfault.control.profiles import Sine
+from counterfault.diagnosis.isolability import analyse_case
+from counterfault.diagnosis.quantitative import QuantitativeError, analyse, detection_lambda
+from counterfault.io.scenario import load_scenario
+from counterfault.sensors.measurement import SensorConfig
+
+FAULTS = ["FEF2", "FMF1", "FMF2"]
+
+
+def _case(duration: float, reversing: bool = False):
+    case = load_scenario("overheating").case()  # 2000 rpm, constant speed
+    case = replace(case, options=replace(case.options, duration=duration))
+    if reversing:  # +-400 rad at 0.05 Hz: the speed swings +-126 rad/s, through zero
+        exo = replace(case.exogenous, reference=Sine(amplitude=400.0, frequency=0.05))
+        case = replace(case, exogenous=exo)
+    return case
+
+
+@pytest.fixture(scope="module")
+def constant():
+    return analyse(_case(20.0), faults=FAULTS)
+
+
+def test_lambda_for_1_percent_false_alarms_and_99_percent_detection():
+    # (z_0.995 + z_0.99)^2 = (2.5758 + 2.3263)^2
+    assert detection_lambda(0.01, 0.99) == pytest.approx(24.031, abs=1e-3)
+    with pytest.raises(QuantitativeError, match="false_alarm"):
+        detection_lambda(1.5, 0.99)
+
+
+def test_given_one_speed_then_FMF1_and_FMF2_are_indistinguishable(constant):
+    p = constant.pair("FMF1", "FMF2")
+    assert p.cos > 0.999  # collinear: viscous k omega and Coulomb tau_C act alike at one omega
+    assert not p.distinguishable
+    assert p.reason.startswith("one omega only")
+    # the minimum detectable size is sqrt(lambda) / ||S|| for each fault
+    for s in constant.faults:
+        assert s.mds * s.norm == pytest.approx(math.sqrt(constant.lam), rel=1e-12)
+    # the brush drop acts on the voltage balance, not through the speed: told from both
+    assert constant.pair("FEF2", "FMF1").distinguishable
+
+
+def test_given_a_reversing_speed_then_FMF1_and_FMF2_are_distinguishable():
+    q = analyse(_case(20.0, reversing=True), faults=FAULTS)
+    p = q.pair("FMF1", "FMF2")
+    assert p.cos < 0.95  # omega and tanh(omega/eps) differ once omega sweeps through zero
+    assert p.distinguishable and p.reason == ""
+
+
+def test_min_detectable_size_scales_with_duration_and_sigma(constant):
+    # 1 / sqrt(duration): a constant signature per bin (FEF2 shifts u by a constant after a
+    # start-up of < 0.1 s), 20 s -> 80 s halves it; tolerance 3 % for the start-up bins
+    long = analyse(_case(80.0), faults=["FEF2"])
+    ratio = constant.signature("FEF2").mds / long.signature("FEF2").mds
+    assert ratio == pytest.approx(2.0, rel=0.03)
+    # sigma: the u sensor's noise is measurement only (the controller reads theta), so the
+    # trajectories do not change and the whitening gives exactly
+    # mds' = mds / sqrt(sum_c share_c / k_c^2) with k_u = 2, k_other = 1
+    case = _case(20.0)
+    noisy = replace(case, sensors=SensorConfig(sigma={"u": 2.0 * case.plant.sensor("u").sigma}))
+    q2 = analyse(noisy, faults=FAULTS)
+    for f in FAULTS:
+        s = constant.signature(f)
+        share_u = s.channels["u"]
+        want = s.mds / math.sqrt(share_u / 4.0 + (1.0 - share_u))
+        assert q2.signature(f).mds == pytest.approx(want, rel=1e-9)
+
+
+def test_finite_difference_step_is_in_the_linear_range(constant):
+    # ten times the default step gives the same signature to 1 %
+    steps = {f: 10.0 * constant.signature(f).step for f in FAULTS}
+    q = analyse(_case(20.0), faults=FAULTS, steps=steps)
+    for f in FAULTS:
+        assert q.signature(f).norm == pytest.approx(constant.signature(f).norm, rel=0.01)
+
+
+def test_analyse_case_joins_structure_and_numbers():
+    res = analyse_case(_case(10.0), ["i", "theta"])
+    assert res.quantitative is not None
+    assert "u" in res.quantitative.channels  # the command is known: its sensor is a channel
+    assert ("FMF1", "FMF2") in res.indistinguishable()
+    assert any("structurally isolable, numerically indistinguishable" in n for n in res.notes)
+    d = json.loads(json.dumps(res.to_dict(), allow_nan=True))
+    assert set(d["quantitative"]["faults"]) == set(res.faults)
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        ({"sensors": ["nope"]}, "not sensors"),
+        ({"faults": ["FX"]}, "not faults"),
+        ({"bin_seconds": 0.0}, "bin_seconds"),
+        ({"bin_seconds": 100.0}, "longer than the experiment"),
+        ({"faults": ["FEF2"], "steps": {"FEF2": 0.0}}, "non-zero"),
+    ],
+)
+def test_bad_requests_are_refused(kw, match):
+    with pytest.raises(QuantitativeError, match=match):
+        analyse(_case(2.0), **kw)
+
+
+def test_cli_scenario_adds_the_quantitative_part(tmp_path):
+    from counterfault.cli import app
+
+    src = load_scenario("overheating")
+    path = tmp_path / "short.toml"
+    text = (
+        __import__("importlib.resources").resources.files("counterfault")
+        / "scenarios"
+        / "overheating.toml"
+    ).read_text()
+    path.write_text(text.replace("duration = 1200.0", "duration = 5.0"))
+    assert src.duration == 1200.0
+    r = CliRunner().invoke(app, ["isolability", str(path), "--sensors", "i,theta", "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    q = d["quantitative"]
+    assert q["duration"] == 5.0 and q["lambda"] == pytest.approx(24.031, abs=1e-3)
+    assert {p["faults"][0] + "+" + p["faults"][1] for p in q["pairs"]} >= {"FMF1+FMF2"}
