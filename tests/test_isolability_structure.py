@@ -152,7 +152,7 @@ CASES += [(TANK, s, []) for s, _ in TANK_ROWS]
 
 
 @pytest.mark.parametrize(("plant", "sensors", "unknown"), CASES)
-def test_fdt_agrees_on_the_same_structure(plant, sensors, unknown, capsys):
+def test_fdt_agrees_on_the_same_structure(plant, sensors, unknown):
     m = StructuralModel.from_plant(plant, sensors, unknown)
     fm = _fdt_model(m)
     im = fm.IsolabilityAnalysis(causality="mixed")  # im[i, j] = 1: i NOT isolable from j
@@ -220,8 +220,9 @@ def _our_three_tank_example() -> StructuralModel:
         Equation("e12", "differential", ("dp3", "p3")),
     )
     xs = ("p1", "p2", "p3", "q0", "q1", "q2", "q3", "dp1", "dp2", "dp3")
-    return StructuralModel("three tank (FDT)", eqs, xs, ("y1", "y2", "y3"),
-                           ("fV1", "fV2", "fV3", "fT1", "fT2", "fT3"))
+    return StructuralModel(
+        "three tank (FDT)", eqs, xs, ("y1", "y2", "y3"), ("fV1", "fV2", "fV3", "fT1", "fT2", "fT3")
+    )
 
 
 def test_fdt_three_tank_example_published_figures_reproduced():
@@ -254,8 +255,17 @@ def test_cli_json_of_a_plant_has_the_documented_keys(tmp_path):
     )
     assert r.exit_code == 0, r.output
     d = json.loads((tmp_path / "isolability.json").read_text())
-    for key in ("classes", "matrix", "convention", "notes", "detectable", "undetectable",
-                "redundancy", "sensor_suggestions", "quantitative"):
+    for key in (
+        "classes",
+        "matrix",
+        "convention",
+        "notes",
+        "detectable",
+        "undetectable",
+        "redundancy",
+        "sensor_suggestions",
+        "quantitative",
+    ):
         assert key in d
     assert d["quantitative"] is None
     assert d["matrix"]["FEF4"]["FMF1"] is True and d["matrix"]["FEF1"]["FEF2"] is False

@@ -219,18 +219,30 @@ def _modulating_states(plant: Plant, fault: str) -> set[str]:
     return out
 
 
-def _bin_means(time: np.ndarray, values: np.ndarray, t0: float, b: float, nb: int) -> np.ndarray:
-    """Means of ``values[..., j]`` over bins of ``b`` seconds from ``t0`` (samples after the
-    start; a bin without a sample is NaN)."""
+def _bin_means(
+    time: np.ndarray,
+    records: np.ndarray,
+    worlds: Sequence[int],
+    rows: Sequence[int],
+    t0: float,
+    b: float,
+    nb: int,
+    power: int = 1,
+) -> np.ndarray:
+    """Means of ``records[w, r, :] ** power`` over bins of ``b`` seconds from ``t0``, as a
+    (worlds x rows x bins) array (samples after the start; a bin without a sample is NaN).
+    One row at a time, so no copy of the records is made."""
     k = np.floor((time - t0) / b + 1e-9).astype(np.int64)
     keep = (time > t0 + 1e-12) & (k < nb)
     k = k[keep]
     counts = np.bincount(k, minlength=nb).astype(float)
-    flat = values[..., keep].reshape(-1, k.size)
-    sums = np.stack([np.bincount(k, weights=row, minlength=nb) for row in flat])
+    out = np.empty((len(worlds), len(rows), nb))
+    for i, w in enumerate(worlds):
+        for j, r in enumerate(rows):
+            v = records[w, r, keep]
+            out[i, j] = np.bincount(k, weights=v if power == 1 else v**power, minlength=nb)
     with np.errstate(invalid="ignore", divide="ignore"):
-        means = sums / counts
-    return means.reshape(values.shape[:-1] + (nb,))
+        return out / counts
 
 
 def analyse(
@@ -363,8 +375,8 @@ def analyse(
         # a command without a sensor: known exactly, but it carries the measurement noise the
         # controller feeds back; whiten it by that (the healthy command's spread in a bin)
         k = res.channels.index(a)
-        m = _bin_means(res.time, res.records[0:1, k : k + 1, :], opts.t0, bin_seconds, nb)
-        m2 = _bin_means(res.time, res.records[0:1, k : k + 1, :] ** 2, opts.t0, bin_seconds, nb)
+        m = _bin_means(res.time, res.records, [0], [k], opts.t0, bin_seconds, nb)
+        m2 = _bin_means(res.time, res.records, [0], [k], opts.t0, bin_seconds, nb, power=2)
         spread = float(np.sqrt(np.nanmedian(np.maximum(m2 - m * m, 0.0))))
         if not spread > 0:
             notes.append(f"command {a}: no noise reaches it (no spread in a bin); left out")
@@ -382,8 +394,8 @@ def analyse(
         )
     if not channels:
         raise QuantitativeError("none of the sensors reads a signal that a fault can move")
-    rec = res.records[:, rows, :]  # worlds x channels x samples
-    means = _bin_means(res.time, rec, opts.t0, bin_seconds, nb)
+    # worlds x channels x bins
+    means = _bin_means(res.time, res.records, range(len(worlds)), rows, opts.t0, bin_seconds, nb)
     if np.isnan(means).any():
         raise QuantitativeError("a bin holds no recorded sample; use longer bins")
     n_per = np.array(n_per_rows)
@@ -410,7 +422,7 @@ def analyse(
     # pairs
     states = list(plant.state_names)
     state_rows = [res.channels.index(s) for s in states]
-    base_states = _bin_means(res.time, res.records[0:1, state_rows, :], opts.t0, bin_seconds, nb)[0]
+    base_states = _bin_means(res.time, res.records, [0], state_rows, opts.t0, bin_seconds, nb)[0]
     spread = {}
     level = {}
     for i, s in enumerate(states):
@@ -446,6 +458,11 @@ def analyse(
             f"sensor {ctl.name}: its quantum {ctl.quantum:.3g} {ctl.unit} is counted as noise"
             " (quantum/sqrt(12)) and switched off in the sensitivity run"
         )
+    notes.append(
+        "the sizes are the noise floor: the healthy plant known exactly (the scenario's"
+        " parameters), no model error; a fault that moves a parameter with a prior spread is"
+        " only told from that spread well above these sizes"
+    )
     notes.append(
         "closed loop: the actuator command moves with the fault and counts as a channel of its"
         " own with independent noise (as in an equation-error fit of bin means), which is not"
