@@ -22,6 +22,11 @@ def _num(v: float | None, unit: str = "") -> str:
     return f"{v:.3g}{(' ' + unit) if unit else ''}"
 
 
+def _cell(text: str) -> str:
+    """``text`` safe inside a Markdown table cell (a bar would end the cell)."""
+    return text.replace("|", r"\|")
+
+
 def _matrix_rows(res: IsolabilityResult) -> list[list[str]]:
     """One row per fault: 'x' where that fault (row) can be told from the column's."""
     return [
@@ -91,7 +96,7 @@ def markdown(res: IsolabilityResult) -> str:
         lines += ["", f"Pairs not distinguishable in this experiment ({len(bad)}):", ""]
         if bad:
             lines += ["| pair | abs cos | why |", "|---|---|---|"]
-            lines += [f"| {p.a}, {p.b} | {_num(p.cos)} | {p.reason} |" for p in bad]
+            lines += [f"| {p.a}, {p.b} | {p.cos:.4f} | {_cell(p.reason)} |" for p in bad]
         else:
             lines.append("none")
     lines += ["", "Notes:", ""]
