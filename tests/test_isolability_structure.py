@@ -289,3 +289,16 @@ def test_cli_bad_input_exits_2_with_a_message(args, match, tmp_path):
     assert r.exit_code == 2
     assert match in r.output
     assert not (tmp_path / "o").exists()
+
+
+def test_fault_sets_isolability_extends_the_single_fault_matrix():
+    res = structural(MOTOR, ["i", "theta"])
+    for i, a in enumerate(res.faults):
+        for j, b in enumerate(res.faults):
+            if i != j:
+                assert res.hypotheses_isolable([a], [b]) == res.matrix[i][j]
+    assert res.hypotheses_isolable(["FEF4", "FMF1"], ["FEF4"])  # FMF1's residual fires
+    assert not res.hypotheses_isolable(["FEF4"], ["FEF4", "FMF1"])  # never from a superset
+    assert not res.hypotheses_isolable(["FEF1"], ["FEF2", "FEF3"])  # one class
+    with pytest.raises(KeyError, match="FX"):
+        res.hypotheses_isolable(["FX"], ["FEF1"])

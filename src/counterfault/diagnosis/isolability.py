@@ -28,8 +28,9 @@ from counterfault.responsibility.case import Case
 from counterfault.scm.model import Plant
 
 #: MSO sets are counted only up to this many PSO sets visited (the count grows fast with the
-#: redundancy); beyond it the count is reported as unknown.
-MSO_VISIT_LIMIT = 5000
+#: redundancy; the motor with all five sensors visits about 180 in 1 s); beyond it the count
+#: is reported as unknown.
+MSO_VISIT_LIMIT = 1000
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,7 @@ class IsolabilityResult:
     scenario: str | None = None
     causality: str = "mixed"
     convention: str = field(default=CONVENTION)
+    model: StructuralModel | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for what in (
@@ -98,6 +100,16 @@ class IsolabilityResult:
                 f"{bad} not faults of {self.plant}; faults: {list(self.faults)}"
             ) from None
         return self.matrix[i][j]
+
+    def hypotheses_isolable(self, present: Sequence[str], other: Sequence[str]) -> bool:
+        """Whether the fault set ``present`` can be told from the fault set ``other``
+        (structurally: :meth:`StructuralModel.set_isolable`); for diagnosis over fault sets."""
+        if self.model is None:
+            raise ValueError("this result carries no structural model (built by hand?)")
+        bad = [f for f in list(present) + list(other) if f not in self.faults]
+        if bad:
+            raise KeyError(f"{bad} not faults of {self.plant}; faults: {list(self.faults)}")
+        return self.model.set_isolable(present, other)
 
     def class_of(self, fault: str) -> tuple[str, ...] | None:
         """The structural class of ``fault`` (None if it is undetectable)."""
@@ -160,14 +172,17 @@ def structural(
     plant: Plant,
     sensors: Sequence[str] | None = None,
     unknown_inputs: Sequence[str] = (),
+    *,
+    count_mso: bool = True,
 ) -> IsolabilityResult:
     """The structural isolability of ``plant`` measured by ``sensors`` (default all), with
-    ``unknown_inputs`` (exogenous inputs not known, e.g. an unmeasured load)."""
+    ``unknown_inputs`` (exogenous inputs not known, e.g. an unmeasured load); ``count_mso``
+    False skips counting the MSO sets (``mso_sets`` None), the only part that grows fast."""
     model = StructuralModel.from_plant(plant, sensors, unknown_inputs)
-    return _result(model, plant)
+    return _result(model, plant, count_mso)
 
 
-def _result(model: StructuralModel, plant: Plant) -> IsolabilityResult:
+def _result(model: StructuralModel, plant: Plant, count_mso: bool = True) -> IsolabilityResult:
     iso = model.isolability()
     det = model.detectable()
     und = tuple(f for f in model.faults if f not in det)
@@ -220,9 +235,10 @@ def _result(model: StructuralModel, plant: Plant) -> IsolabilityResult:
         matrix=tuple(tuple(bool(x) for x in r) for r in np.asarray(iso)),
         classes=classes,
         class_reasons=reasons,
-        mso_sets=_mso_count(model),
+        mso_sets=_mso_count(model) if count_mso else None,
         sensor_suggestions=sensor_suggestions(model),
         notes=tuple(notes),
+        model=model,
     )
 
 
@@ -235,6 +251,7 @@ def analyse_case(
     false_alarm: float = 0.01,
     detection: float = 0.99,
     steps: Mapping[str, float] | None = None,
+    count_mso: bool = True,
     progress: Any = None,
 ) -> IsolabilityResult:
     """The structural part for ``case``'s plant and sensors, and the quantitative part for its
@@ -243,7 +260,7 @@ def analyse_case(
 
     from counterfault.diagnosis.quantitative import analyse
 
-    res = structural(case.plant, sensors, unknown_inputs)
+    res = structural(case.plant, sensors, unknown_inputs, count_mso=count_mso)
     q = analyse(
         case,
         sensors=res.sensors,

@@ -428,6 +428,18 @@ class StructuralModel:
                     out[i, j] = True
         return out
 
+    def set_isolable(self, present: Iterable[str], other: Iterable[str]) -> bool:
+        """Whether the fault set ``present`` can be told from the fault set ``other``: some
+        residual reacts to a fault of ``present`` and to none of ``other`` (a fault of
+        ``present`` has its equation in M+ of the model without ``other``'s equations).  For
+        single faults this is :meth:`isolability`; a set is never told from a superset of it."""
+        p, o = list(present), list(other)
+        if not p:
+            raise StructureError("present: an empty fault set (no fault) has no residual to fire")
+        drop = {self.fault_equation(f) for f in o}
+        plus = self.overdetermined(self._all(None) - drop)
+        return any(self.fault_equation(f) in plus for f in p)
+
     def classes(self, isolable: np.ndarray | None = None) -> tuple[tuple[str, ...], ...]:
         """Classes of mutually non-isolable detectable faults (neither of a pair can be told
         from the other), as the connected components of that relation, in the faults' order."""
