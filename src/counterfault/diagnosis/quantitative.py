@@ -263,7 +263,7 @@ def analyse(
     parameters.  ``sensors`` default to all of the plant's; ``faults`` to all of its faults;
     ``steps`` override the finite-difference magnitudes [fault unit]; ``structural_classes``
     (from the structural part) give the reason for pairs that structure already merges."""
-    from counterfault.sim.engine import simulate
+    from counterfault.responsibility.analysis import simulate_comparison
 
     plant = case.plant
     lam = detection_lambda(false_alarm, detection)
@@ -342,16 +342,10 @@ def analyse(
     if ctl.quantum > 0 and sens_cfg.encoder_counts != 0:
         sens_cfg = replace(sens_cfg, encoder_counts=0)
     opts = replace(opts0, record_rate=rate)
-    res = simulate(
-        plant,
-        worlds,
-        controller=case.controller,
-        exogenous=case.exogenous,
-        options=opts,
-        sensors=sens_cfg,
-        seeds=(case.seed,),
-        nominal=case.nominal,
-        progress=progress,
+    # the case's own simulation path (its symptom reductions too: the same compiled kernel as
+    # explain() and the studies, so no compile of its own)
+    res = simulate_comparison(
+        replace(case, sensors=sens_cfg), worlds, options=opts, progress=progress
     )
     nb = math.ceil(duration / bin_seconds - 1e-9)
     edges = opts.t0 + bin_seconds * np.arange(nb + 1)
