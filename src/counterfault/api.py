@@ -8,12 +8,15 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from counterfault.io.scenario import Scenario, load_scenario
 from counterfault.responsibility import analysis
 from counterfault.responsibility.analysis import Explanation
 from counterfault.responsibility.case import Case
+
+if TYPE_CHECKING:  # pragma: no cover
+    from counterfault.diagnosis.isolability import IsolabilityResult
 
 
 def case_of(scenario: Case | Scenario | str | os.PathLike[str]) -> Case:
@@ -191,7 +194,7 @@ def isolability(
     false_alarm: float = 0.01,
     detection: float = 0.99,
     progress: Callable[[int, int], None] | None = None,
-) -> Any:
+) -> IsolabilityResult:
     """Which faults ``sensors`` (default all of the plant's) can detect and tell apart:
     an :class:`~counterfault.diagnosis.isolability.IsolabilityResult`.
 
