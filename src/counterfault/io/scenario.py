@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 from types import UnionType
 from typing import Annotated, Any, Literal, Union, get_args, get_origin
@@ -20,6 +21,7 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    PrivateAttr,
     ValidationError,
     field_validator,
     model_validator,
@@ -130,11 +132,158 @@ def _too_large(v: Any) -> str | None:
     return None
 
 
+def _read_only(what: str) -> TypeError:
+    return TypeError(
+        f"a scenario is read-only: this {what} cannot be changed in place; make a changed copy"
+        " with Scenario.replace(...), .with_parameters(...) or .with_fault(...)"
+    )
+
+
+class FrozenDict(dict):
+    """A read-only ``dict`` (the tables inside a scenario: ``parameters``, ``sigma``, ...).
+
+    A ``dict`` subclass, so pydantic validates and serialises it as the dict it is and
+    ``json``/``tomllib`` users see a plain mapping; every method that would change it raises
+    :class:`TypeError`.  ``dict(d)`` or ``{**d, "R0": 0.35}`` gives a mutable copy.
+    """
+
+    __slots__ = ()
+
+    def _refuse(self, *args: Any, **kwargs: Any) -> Any:
+        raise _read_only("table")
+
+    __setitem__ = __delitem__ = __ior__ = _refuse
+    clear = pop = popitem = setdefault = update = _refuse
+
+    def __reduce__(self) -> Any:  # pickle and deepcopy rebuild it from a plain dict
+        return (type(self), (dict(self),))
+
+    def __copy__(self) -> FrozenDict:
+        return self
+
+    def __deepcopy__(self, memo: Any) -> FrozenDict:
+        import copy
+
+        return type(self)({k: copy.deepcopy(v, memo) for k, v in self.items()})
+
+
+class FrozenList(list):
+    """A read-only ``list`` (the lists inside a scenario: ``faults``, ``removals``, ...); see
+    :class:`FrozenDict`.  ``list(x)`` gives a mutable copy."""
+
+    __slots__ = ()
+
+    def _refuse(self, *args: Any, **kwargs: Any) -> Any:
+        raise _read_only("list")
+
+    __setitem__ = __delitem__ = __iadd__ = __imul__ = _refuse
+    append = clear = extend = insert = pop = remove = reverse = sort = _refuse
+
+    def __reduce__(self) -> Any:
+        return (type(self), (list(self),))
+
+    def __copy__(self) -> FrozenList:
+        return self
+
+    def __deepcopy__(self, memo: Any) -> FrozenList:
+        import copy
+
+        return type(self)(copy.deepcopy(v, memo) for v in self)
+
+
+def _frozen(v: Any) -> Any:
+    """``v`` with every dict and list in it (not inside a model) read-only."""
+    if isinstance(v, dict) and not isinstance(v, FrozenDict):
+        return FrozenDict({k: _frozen(x) for k, x in v.items()})
+    if isinstance(v, list) and not isinstance(v, FrozenList):
+        return FrozenList(_frozen(x) for x in v)
+    return v
+
+
+def _plain(v: Any) -> Any:
+    """Values given to :meth:`_Model.replace` as the data a file holds (models dumped)."""
+    if isinstance(v, BaseModel):
+        return v.model_dump()
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v
+
+
 class _Model(BaseModel):
     """Frozen, no unknown field, every number finite (``allow_inf_nan=False``) and within
-    +-:data:`MAX_ABS` (:func:`parse_scenario` also refuses a boolean given for a number)."""
+    +-:data:`MAX_ABS` (:func:`parse_scenario` also refuses a boolean given for a number).
+
+    The tables and lists inside are read-only too (:class:`FrozenDict`, :class:`FrozenList`);
+    a changed copy is made with :meth:`replace` (or ``model_copy(update=...)``, which is the
+    same), validated as a file is.
+    """
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    @model_validator(mode="after")
+    def _read_only_containers(self) -> Any:
+        for name in type(self).model_fields:
+            v = self.__dict__.get(name)
+            if isinstance(v, (dict, list)):
+                self.__dict__[name] = _frozen(v)
+        return self
+
+    @classmethod
+    def _check_fields(cls, fields: Mapping[str, Any]) -> None:
+        known = list(cls.model_fields)
+        unknown = [k for k in fields if k not in known]
+        if unknown:
+            raise ScenarioError(
+                f"{cls.__name__}.replace: unknown field(s) {unknown}; the fields are {known}"
+            )
+
+    def replace(self, **fields: Any) -> Any:
+        """A copy with ``fields`` changed, validated as a scenario file is.
+
+        Parameters
+        ----------
+        **fields
+            New values by field name (a table as a dict or as the model it becomes); a nested
+            table given here replaces the old one whole, as in a file.
+
+        Returns
+        -------
+        The changed copy (this object is unchanged).
+
+        Raises
+        ------
+        ScenarioError
+            An unknown field (the message lists the fields) or a value the file would refuse
+            (the message names the field path and the rule).
+
+        Examples
+        --------
+        >>> from counterfault.io.scenario import ControllerSpec
+        >>> ControllerSpec().replace(kp=3.0).kp
+        3.0
+        """
+        self._check_fields(fields)
+        data = self.model_dump()
+        data.update(_plain(fields))
+        try:
+            return type(self).model_validate(data)
+        except ValidationError as exc:
+            where = type(self).__name__
+            raise ScenarioError(f"{where}.replace: invalid value\n{_format(exc, data)}") from None
+
+    def model_copy(self, *, update: Mapping[str, Any] | None = None, deep: bool = False) -> Any:
+        """A copy; with ``update``, exactly :meth:`replace` (validated as a file is: pydantic's
+        unchecked copy would let ``duration = -3`` through)."""
+        if update:
+            if not isinstance(update, Mapping):
+                raise TypeError(
+                    f"model_copy: update must be a mapping of field names to values, got"
+                    f" {type(update).__name__}"
+                )
+            return self.replace(**dict(update))
+        return super().model_copy(deep=deep)
 
     @field_validator("*", mode="after")
     @classmethod
@@ -465,6 +614,183 @@ class Scenario(_Model):
     analysis: AnalysisSpec | None = None
     robustness: RobustnessSpec | None = None
     abduction: AbductionSpec | None = None
+    #: the in-memory plant the scenario was given in place of a name (``plant`` then holds
+    #: its name): :meth:`build_plant` returns it
+    _plant: Plant | None = PrivateAttr(None)
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _in_memory_plant(cls, data: Any, handler: Any) -> Any:
+        plant = None
+        if isinstance(data, Mapping) and isinstance(data.get("plant"), Plant):
+            plant = data["plant"]
+            data = {**data, "plant": plant.name}
+        sc = handler(data)
+        if plant is not None:
+            sc._plant = plant
+        return sc
+
+    @property
+    def plant_object(self) -> Plant | None:
+        """The in-memory :class:`~counterfault.scm.model.Plant` this scenario was given, or
+        None when ``plant`` names a built-in plant or a plant file."""
+        return self._plant
+
+    # -- changed copies, validated as a file is --------------------------------------------
+    def replace(self, **fields: Any) -> Scenario:
+        """A copy with ``fields`` changed, validated exactly as a scenario file is.
+
+        Parameters
+        ----------
+        **fields
+            New values by field name: ``duration=30.0``, ``parameters={...}`` (the whole
+            table; :meth:`with_parameters` merges), ``analysis={"removals": [["FMF1"]]}``
+            (a table replaces the old one whole, as in a file), ``plant=`` a name, a plant
+            file or an in-memory :class:`~counterfault.scm.model.Plant`.
+
+        Returns
+        -------
+        Scenario
+            The changed copy (this scenario is unchanged).
+
+        Raises
+        ------
+        ScenarioError
+            An unknown field (the message lists the fields), or a value the file would
+            refuse, with the same field path and rule (``duration: Input should be greater
+            than 0 (got -3)``).
+
+        Examples
+        --------
+        >>> from counterfault import load_scenario
+        >>> sc = load_scenario("overheating").replace(duration=30.0)
+        >>> sc.duration
+        30.0
+        """
+        self._check_fields(fields)
+        data = self.model_dump()
+        if self._plant is not None:
+            data["plant"] = self._plant
+        data.update(_plain(fields))
+        return parse_scenario(data, f"{self.name}.replace")
+
+    def with_parameters(
+        self, values: Mapping[str, float] | None = None, /, **more: float
+    ) -> Scenario:
+        """A copy whose parameter overrides are this scenario's with ``values`` merged over.
+
+        Parameters
+        ----------
+        values : mapping of str to float, optional
+            Parameter values [SI] by name (for names that are not Python identifiers).
+        **more : float
+            More parameter values by name: ``with_parameters(R0=0.35)``.
+
+        Returns
+        -------
+        Scenario
+            The changed copy, validated as a file is.
+
+        Raises
+        ------
+        TypeError
+            ``values`` is not a mapping.
+        ScenarioError
+            An unknown parameter (the message lists the plant's) or a value out of its range.
+
+        Examples
+        --------
+        >>> from counterfault import load_scenario
+        >>> load_scenario("overheating").with_parameters(R0=0.35).parameters["R0"]
+        0.35
+        """
+        if values is not None and not isinstance(values, Mapping):
+            raise TypeError(
+                f"with_parameters: values must be a mapping of parameter names to numbers, got"
+                f" {type(values).__name__}"
+            )
+        merged = {**self.parameters, **(values or {}), **more}
+        return self.replace(parameters=merged)
+
+    def with_fault(self, id: str, /, **fields: Any) -> Scenario:  # noqa: A002
+        """A copy with fault ``id`` added, or changed where the scenario has it already.
+
+        Parameters
+        ----------
+        id : str
+            The fault's id (``"FMF1"``).
+        **fields
+            The fault's fields as in a ``[[faults]]`` table (``magnitude`` or ``relative``,
+            ``start``, ``end``, ``theta0``/``theta0_deg``, ``delta``/``delta_deg``); for a
+            fault already present they change its fields (giving ``relative`` drops an old
+            ``magnitude`` and the other way round, likewise for the degree forms).
+
+        Returns
+        -------
+        Scenario
+            The changed copy, validated as a file is.
+
+        Raises
+        ------
+        TypeError
+            ``id`` is not a string.
+        ScenarioError
+            An unknown fault or field, or a value the file would refuse.
+
+        Examples
+        --------
+        >>> from counterfault import load_scenario
+        >>> sc = load_scenario("overheating").with_fault("FMF1", relative=10.0)
+        >>> [f.relative for f in sc.faults if f.id == "FMF1"]
+        [10.0]
+        """
+        if not isinstance(id, str):
+            raise TypeError(f"with_fault: id must be a fault id (str), got {type(id).__name__}")
+        FaultSpec._check_fields(fields)
+        faults = [f.model_dump() for f in self.faults]
+        pairs = (("magnitude", "relative"), ("theta0", "theta0_deg"), ("delta", "delta_deg"))
+        for f in faults:
+            if f["id"] == id:
+                for a, b in pairs:
+                    if a in fields:
+                        f[b] = None
+                    if b in fields:
+                        f[a] = None
+                f.update(_plain(fields))
+                break
+        else:
+            faults.append({"id": id, **_plain(fields)})
+        return self.replace(faults=faults)
+
+    def without_fault(self, id: str, /) -> Scenario:  # noqa: A002
+        """A copy without fault ``id`` (a ``KeyError`` lists the scenario's faults).
+
+        Parameters
+        ----------
+        id : str
+            The fault to drop from the factual world.
+
+        Returns
+        -------
+        Scenario
+            The changed copy, validated as a file is (an ``[analysis]`` that still names the
+            fault is refused, naming the field).
+
+        Raises
+        ------
+        KeyError
+            The scenario has no such fault.
+
+        Examples
+        --------
+        >>> from counterfault import load_scenario
+        >>> [f.id for f in load_scenario("overdetermined").without_fault("FEF1").faults]
+        ['FMF1']
+        """
+        ids = [f.id for f in self.faults]
+        if id not in ids:
+            raise KeyError(f"no fault {id!r} in scenario {self.name!r}; its faults: {ids}")
+        return self.replace(faults=[f for f in self.faults if f.id != id])
 
     @field_validator("name")
     @classmethod
@@ -505,6 +831,10 @@ class Scenario(_Model):
 
     # -- building runtime objects ---------------------------------------------------------
     def build_plant(self) -> Plant:
+        """The scenario's plant: the in-memory one it was given, or the built-in plant or
+        plant file ``plant`` names."""
+        if self._plant is not None:
+            return self._plant
         from counterfault.io.plantfile import load_plant
 
         try:
