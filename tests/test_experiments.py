@@ -145,7 +145,7 @@ def test_an_explanation_is_data_that_the_report_renders(tmp_path):
 
     sc = load_scenario("angle-ripple").model_copy(update={"duration": 3.0})
     ex = explain(sc)
-    assert list(ex.to_frame()["world"]) == [b.name for b in ex.branches]
+    assert list(ex.to_frame().index) == [b.name for b in ex.branches]
     md = markdown(ex)
     assert md.startswith("| world |") and "- no angle-synchronous ripple in the factual" in md
     assert comparison_figure(ex, tmp_path / "f.png").stat().st_size > 10_000

@@ -3,6 +3,10 @@
 The public API, importable from here (heavy dependencies load only when used)::
 
     from counterfault import load_scenario, explain, simulate
+
+Every entry point takes the scenario first, in any form (a built-in name, a scenario file, a
+:class:`Scenario`, a :class:`Case`): :func:`simulate`, :func:`explain`, :func:`attribute`,
+:func:`abduce`.  See docs/python.md.
 """
 
 from __future__ import annotations
@@ -24,7 +28,18 @@ _API = {
     "Explanation": "counterfault.responsibility.analysis",
     "abduce": "counterfault.api",
     "explain_log": "counterfault.abduction.counterfactual",
-    "simulate": "counterfault.sim.engine",
+    "simulate": "counterfault.api",
+    "attribute": "counterfault.api",
+    "Attribution": "counterfault.attribution.analysis",
+    "AttributionSetup": "counterfault.attribution.coalitions",
+    "LogExplanation": "counterfault.abduction.counterfactual",
+    "Estimate": "counterfault.abduction.estimate",
+    "Log": "counterfault.abduction.log",
+    "BatchResult": "counterfault.sim.result",
+    "Plant": "counterfault.scm.model",
+    "plant_from_data": "counterfault.io.plantfile",
+    "load_plant": "counterfault.io.plantfile",
+    "PlantFileError": "counterfault.io.plantfile",
     "SimOptions": "counterfault.sim.engine",
     "Exogenous": "counterfault.sim.engine",
     "StabilityError": "counterfault.sim.stability",
@@ -40,6 +55,11 @@ _API = {
 }
 
 __all__ = sorted(_API) + ["__version__"]
+
+
+def __dir__() -> list[str]:
+    """The public names (tab completion lists the lazy ones too)."""
+    return sorted(set(globals()) | set(_API))
 
 
 def __getattr__(name: str) -> Any:

@@ -45,62 +45,13 @@ def estimate_lines(est: Any) -> list[str]:
 
 
 def fit_figure(est: Any, path: Path, truth: Any = None) -> Path:
-    """Measured vs model bin means per channel (left) with their residuals (right), and the
-    T_w estimate with its 95 % band (``truth`` = (t, T_w [degC]) adds the true T_w and the
-    estimate's error)."""
-    import matplotlib
+    """Measured vs model bin means per channel with their residuals, and the T_w estimate with
+    its 95 % band (``truth`` = (t, T_w [degC]) adds the true T_w), written to ``path`` (the
+    figure itself: ``est.plot()``)."""
+    from counterfault.display.plots import fit_plot, saved
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    chans = list(est.series)
-    rows = len(chans) + 1
-    fig, axes = plt.subplots(rows, 2, figsize=(11, 2.1 * rows), sharex=True)
-    t = est.hidden_t + 0.5 * est.bin_width
-    units = {"u": "V", "i": "A", "T_h": "K"}
-    scale = {"u": (1e3, "mV"), "i": (1e3, "mA"), "T_h": (1.0, "K")}
-    for row, c in enumerate(chans):
-        meas, model = est.series[c]
-        ax = axes[row, 0]
-        ax.plot(t, meas, ".", ms=2, color="0.5", label="measured (bin mean)")
-        ax.plot(t, model, "-", lw=1, color="C0", label="model")
-        ax.set_ylabel(f"{c} [{units.get(c, '')}]")
-        ax.legend(loc="best", fontsize=7)
-        k, unit = scale.get(c, (1.0, units.get(c, "")))
-        ax = axes[row, 1]
-        ax.plot(t, (meas - model) * k, ".", ms=2, color="C0")
-        ax.axhline(0.0, color="0.3", lw=0.6)
-        ax.set_ylabel(f"{c} residual [{unit}]")
-        ax.set_title(f"normalised RMS {est.fit.get(c, float('nan')):.3g}", fontsize=8)
-    ax = axes[-1, 0]
-    for name, colour in (("T_w", "C3"), ("T_h", "C1")):
-        arr = est.hidden.get(name)
-        if arr is None:
-            continue
-        ax.fill_between(t, arr[0] - ZERO_C, arr[2] - ZERO_C, color=colour, alpha=0.3, lw=0)
-        ax.plot(t, arr[1] - ZERO_C, color=colour, lw=1, label=f"{name} estimate (95 % band)")
-    ax.set_ylabel("temperature [degC]")
-    ax.set_xlabel("t [s]")
-    ax2 = axes[-1, 1]
-    tw = est.hidden.get("T_w")
-    if truth is not None and tw is not None:
-        tt, tv = truth
-        ax.plot(tt, tv, "k--", lw=0.8, label="true T_w")
-        ax2.fill_between(t, tw[0] - ZERO_C - tv, tw[2] - ZERO_C - tv, color="C3", alpha=0.3, lw=0)
-        ax2.plot(t, tw[1] - ZERO_C - tv, color="C3", lw=1)
-        ax2.axhline(0.0, color="0.3", lw=0.6)
-        ax2.set_ylabel("T_w estimate - truth [K]")
-    elif tw is not None:
-        ax2.plot(t, tw[2] - tw[0], color="C3", lw=1)
-        ax2.set_ylabel("T_w band width [K]")
-    ax2.set_xlabel("t [s]")
-    ax.legend(loc="best", fontsize=7)
-    fig.suptitle("fit of the reduced model to the log")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    saved(fit_plot(est, truth), path, dpi=100)
+    return Path(path)
 
 
 def write_estimate(est: Any, out: Path) -> list[Path]:

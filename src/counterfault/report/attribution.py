@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from counterfault.display.text import fmt_degree, fmt_number
 from counterfault.report.tables import to_json
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -31,28 +31,8 @@ def _ev_short(a: Attribution, event: str) -> str:
     return a.event_short.get(event, event)
 
 
-def _num(v: float) -> str:
-    if isinstance(v, float) and math.isnan(v):
-        return "-"
-    if v == 0:
-        return "0"
-    a = abs(v)
-    if a >= 1000:
-        return f"{v:.0f}"
-    if a >= 10:
-        return f"{v:.2f}"
-    if a >= 0.01:
-        return f"{v:.3f}"
-    return f"{v:.2e}"
-
-
-def _deg(v: float) -> str:
-    if v == 0:
-        return "0"
-    if v == 1:
-        return "1"
-    k = 1 / v
-    return f"1/{k:.0f}" if abs(k - round(k)) < 1e-9 else f"{v:.3f}"
+_num = fmt_number
+_deg = fmt_degree
 
 
 def _set(fs) -> str:
@@ -410,100 +390,22 @@ def write_all(a: Attribution, out: Path) -> list[Path]:
     return paths
 
 
-def _stack(ax, x: float, base: float, parts: list[float], colours, width: float = 0.35):
-    """Bars from ``base``: positive parts stacked upwards, negative ones downwards."""
-    up, down = base, base
-    for v, c in zip(parts, colours, strict=True):
-        if v >= 0:
-            ax.bar(x, v, width, bottom=up, color=c, edgecolor="white", lw=0.5)
-            up += v
-        else:
-            ax.bar(x, v, width, bottom=down, color=c, edgecolor="white", lw=0.5)
-            down += v
-
-
 def attribution_figure(a: Attribution, path: Path) -> Path:
-    """Stacked bars per score: from v(none) up to v(all), each fault's Shapley and Banzhaf."""
-    from counterfault.report.figures import _plt
+    """Stacked bars per score: from v(none) up to v(all), each fault's Shapley and Banzhaf,
+    written to ``path`` (the figure itself: ``a.plot()``)."""
+    from counterfault.display.plots import attribution_plot, saved
 
-    plt = _plt()
-    scs = display_scores(a)
-    colours = plt.get_cmap("tab10").colors
-    cols = [colours[i % 10] for i in range(len(a.faults))]
-    fig, axes = plt.subplots(1, len(scs), figsize=(3.2 * len(scs) + 1.5, 4.2), squeeze=False)
-    for ax, s in zip(axes[0], scs, strict=True):
-        v0, v1 = a.table[()].scores[s], a.table[a.faults].scores[s]
-        _stack(ax, 0, v0, [a.shapley[s][f] for f in a.faults], cols)
-        _stack(ax, 1, v0, [a.banzhaf[s][f] for f in a.faults], cols)
-        ax.axhline(v0, color="k", lw=0.8, ls=":")
-        ax.axhline(v1, color="k", lw=0.8, ls="--")
-        ax.set_xticks([0, 1], ["Shapley", "Banzhaf"])
-        ax.set_title(s, fontsize=10)
-        ax.grid(axis="y", alpha=0.3)
-        lo = min(v0, v1, *(v0 + a.banzhaf[s][f] for f in a.faults))
-        hi = max(v0, v1, v0 + sum(max(0.0, a.banzhaf[s][f]) for f in a.faults))
-        pad = 0.08 * (hi - lo or 1.0)
-        ax.set_ylim(lo - pad, hi + pad)
-    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in cols]
-    fig.legend(handles, list(a.faults), loc="center right", fontsize=8)
-    fig.suptitle(f"{a.scenario}: attribution from no fault (dotted) to all (dashed)")
-    fig.tight_layout(rect=(0, 0, 0.88, 1))
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    saved(attribution_plot(a), path)
+    return Path(path)
 
 
 def time_figure(a: Attribution, path: Path) -> Path:
-    """Each fault's share per window (stacked bars) and accrued over time, with the points of
-    no return (vertical lines)."""
-    import numpy as np
+    """Each fault's share per window and accrued over time, with the points of no return,
+    written to ``path`` (the figure itself: ``a.plot("time")``)."""
+    from counterfault.display.plots import saved, time_plot
 
-    from counterfault.report.figures import _plt
-
-    ot = a.over_time
-    assert ot is not None
-    plt = _plt()
-    colours = plt.get_cmap("tab10").colors
-    edges = np.array(ot.edges)
-    mid, width = (edges[:-1] + edges[1:]) / 2, np.diff(edges) * 0.8
-    fig, ax = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
-    up = np.zeros(len(mid))
-    down = np.zeros(len(mid))
-    for i, f in enumerate(ot.faults):
-        v = np.array([s[f] for s in ot.shares])
-        pos, neg = np.where(v > 0, v, 0.0), np.where(v < 0, v, 0.0)
-        c = colours[i % 10]
-        ax[0].bar(mid, pos, width, bottom=up, color=c, label=f)
-        ax[0].bar(mid, neg, width, bottom=down, color=c)
-        up += pos
-        down += neg
-    ax[0].set_ylabel(f"share of the window's\nincrement of {ot.score}")
-    ax[0].legend(fontsize=8)
-    cum = ot.cumulative()
-    for i, f in enumerate(ot.faults):
-        ax[1].step(
-            edges, np.concatenate([[0.0], cum[:, i]]), where="post", color=colours[i % 10], label=f
-        )
-    ax[1].set_ylabel(f"{ot.score} accrued\nabove the healthy world")
-    ax[1].set_xlabel("time [s]")
-    for (f, ev), rt in (a.removal_times or {}).items():
-        c = colours[ot.faults.index(f) % 10] if f in ot.faults else "0.3"
-        for axx in ax:
-            axx.axvline(rt.latest_s, color=c, ls="--", lw=1)
-        ax[1].annotate(
-            f"{f}: repair by {rt.latest_s:.0f} s\nprevents {ev.replace('_', ' ')}",
-            (rt.latest_s, ax[1].get_ylim()[1]),
-            fontsize=7,
-            va="top",
-            ha="right",
-        )
-    for axx in ax:
-        axx.grid(alpha=0.3)
-    fig.suptitle(f"{a.scenario}: responsibility over time ({ot.score})")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    saved(time_plot(a), path)
+    return Path(path)
 
 
 def parse_faults(text: str | None) -> list[str] | None:

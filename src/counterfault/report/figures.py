@@ -7,99 +7,35 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from counterfault.scm.model import Panel
-
 if TYPE_CHECKING:  # pragma: no cover
     from counterfault.responsibility.analysis import Explanation
     from counterfault.sim.result import BatchResult
 
 
-def _plt():
-    import matplotlib
+def _figure(figsize: tuple[float, float]) -> Any:
+    """A new figure outside pyplot (the session's matplotlib backend stays as it is)."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return Figure(figsize=figsize)
 
 
 def trajectory_figure(res: BatchResult, path: str | Path, world: int | str = 0) -> Path:
-    """The panels the plant declares (``Plant.panels``) for one world."""
+    """The panels the plant declares (``Plant.panels``) for one world, written to ``path``
+    (the figure itself: ``res.plot(world)``)."""
+    from counterfault.display.plots import saved, trajectory_plot
+
     path = Path(path)
-    plt = _plt()
-    w = res.index(world)
-    t = res.time
-    panels = res.plant.panels or tuple(
-        Panel(name, ((name, name),)) for name in res.plant.state_names
-    )
-    fig, ax = plt.subplots(len(panels), 1, figsize=(9, 2.25 * len(panels)), sharex=True)
-    ax = np.atleast_1d(ax)
-    for a, panel in zip(ax, panels, strict=True):
-        for k, (name, label) in enumerate(panel.channels):
-            style = {"lw": 0.8, "label": label}
-            if name == "ref" or name.startswith("ref_"):
-                style.update(color="k", ls="--", lw=1)
-            elif len(panel.channels) > 1 and name.endswith("_meas") and k == 0:
-                style.update(lw=0.5, alpha=0.6)
-            a.plot(t, res.channel(name, w) - panel.offset, **style)
-        a.set_ylabel(panel.ylabel)
-        a.grid(alpha=0.3)
-        if len(panel.channels) > 1:
-            a.legend(loc="best", fontsize=8)
-    ax[-1].set_xlabel("time [s]")
-    fig.suptitle(f"{res.names[w]}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    saved(trajectory_plot(res, world), path)
     return path
 
 
 def comparison_figure(ex: Explanation, path: str | Path) -> Path:
-    """Factual against counterfactual worlds, in the panels of the plant's symptom set."""
+    """Factual against counterfactual worlds, in the panels of the plant's symptom set,
+    written to ``path`` (the figure itself: ``ex.plot()``)."""
+    from counterfault.display.plots import comparison_plot, saved
+
     path = Path(path)
-    plt = _plt()
-    res = ex.result
-    t = res.time
-    panels = ex.symptom_set.panels(ex.settings, ex.symptoms)
-    fig, ax = plt.subplots(len(panels), 1, figsize=(10, 3.0 * len(panels)), sharex=True)
-    ax = np.atleast_1d(ax)
-    shown = [b for b in ex.branches if not b.negative_control]
-    meas = f"{res.plant.controlled}_meas"
-    for k, b in enumerate(shown):
-        w = res.index(b.name)
-        style = {"lw": 1.2 if k == 0 else 0.8, "alpha": 1.0 if k == 0 else 0.8, "label": b.name}
-        for a, p in zip(ax, panels, strict=True):
-            if p.channel == "error":
-                y = res.channel("ref", w) - res.channel(meas, w)
-            else:
-                y = res.channel(p.channel, w) - p.offset
-            a.plot(t, y, **style)
-    for a, p in zip(ax, panels, strict=True):
-        if p.sector is not None:
-            name, centre, half = p.sector
-            th = res.channel(name, 0)
-            d = np.abs((th - centre + np.pi) % (2 * np.pi) - np.pi)
-            a.fill_between(
-                t,
-                0,
-                1,
-                where=d <= half,
-                transform=a.get_xaxis_transform(),
-                color="red",
-                alpha=0.12,
-                lw=0,
-                label="diagnostic sector (factual)",
-            )
-        for value, label in p.lines:
-            a.axhline(value, color="red", ls="--", lw=1, label=label)
-        a.set_ylabel(p.ylabel)
-        a.grid(alpha=0.3)
-        a.legend(loc="best", fontsize=8)
-    ax[-1].set_xlabel("time [s]")
-    fig.suptitle(f"{ex.scenario}: factual vs counterfactual worlds")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    saved(comparison_plot(ex), path)
     return path
 
 
@@ -107,7 +43,6 @@ def graph_figure(g, path: Path) -> Path:
     """The causal graph, laid out by kind (inputs/faults, algebraics, states)."""
     import networkx as nx
 
-    plt = _plt()
     # inputs and faults on the left, algebraics by depth of their algebraic parents, states
     # on the right
     kind = nx.get_node_attributes(g, "kind")
@@ -126,7 +61,8 @@ def graph_figure(g, path: Path) -> Path:
         "algebraic": "#ffd966",
         "state": "#6fa8dc",
     }
-    fig, ax = plt.subplots(figsize=(14, 8))
+    fig = _figure((14, 8))
+    ax = fig.subplots()
     nx.draw_networkx(
         g,
         pos,
@@ -143,7 +79,6 @@ def graph_figure(g, path: Path) -> Path:
     ax.set_title(f"causal graph of {g.graph.get('name', '')} (derived from the mechanisms)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -169,14 +104,13 @@ def robustness_figure(res, path: Path, case: Any) -> Path:
     """Distributions over the runs of a study: the factual world's headline score and its drop
     under each removal, with the limits the verdicts use (the plant's symptom set says which:
     ``study_figure``; ``case`` is the study's case)."""
-    plt = _plt()
     t = res.table
     sym = case.plant.symptoms
     spec = sym.study_figure(case.settings, sym.scored_events(case.symptoms))
     drops = [c for c in t.columns if c.startswith(f"{spec.drop}[")]
     n = 1 + len(drops)
-    fig, ax = plt.subplots(1, n, figsize=(4.2 * n, 3.6))
-    ax = np.atleast_1d(ax)
+    fig = _figure((4.2 * n, 3.6))
+    ax = np.atleast_1d(fig.subplots(1, n))
     ax[0].hist(t[f"{spec.score}[factual]"].dropna(), bins=20, color="#6fa8dc")
     if spec.limit is not None:
         ax[0].axvline(spec.limit[0], color="red", ls="--", lw=1, label=spec.limit[1])
@@ -193,5 +127,4 @@ def robustness_figure(res, path: Path, case: Any) -> Path:
     fig.suptitle(f"{res.scenario} ({res.mode}, +-{res.spread:.0%}): {ok}/{res.runs} runs succeed")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

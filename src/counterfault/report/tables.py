@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from counterfault.display.text import fmt_score
 from counterfault.io.jsonout import to_json
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -15,14 +16,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from counterfault.responsibility.analysis import Explanation
 
 
-def _fmt(v: float, key: str) -> str:
-    if isinstance(v, float) and not math.isfinite(v):
-        return "-"  # undefined (no sample)
-    if key.endswith("_C"):
-        return f"{v:.2f}"
-    if key.startswith("rmse"):
-        return f"{v:.4f}"
-    return f"{v:.3f}" if abs(v) < 10 else f"{v:.2f}"
+_fmt = fmt_score
 
 
 def columns(ex: Explanation) -> list[tuple[str, str]]:
@@ -38,7 +32,7 @@ def _events(ex: Explanation) -> list[tuple[str, str, str]]:
 def frame(ex: Explanation) -> pd.DataFrame:
     """One row per world with every score and event (the CSV): ``ex.to_frame()``; an undefined
     score (NaN) is an empty cell of the CSV, never 'inf' or 'nan'."""
-    return ex.to_frame().replace([math.inf, -math.inf], math.nan)
+    return ex.to_frame().reset_index().replace([math.inf, -math.inf], math.nan)
 
 
 def _event_cells(ex: Explanation, b: Any) -> list[str]:

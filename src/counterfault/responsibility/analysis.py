@@ -80,6 +80,45 @@ class Verdict:
         }
 
 
+#: the temperature convention of every frame (``frame.attrs["temperatures"]``)
+TEMPERATURES = (
+    "a column whose name ends in _C is in degrees Celsius (as the paper states its limits);"
+    " every other temperature is in K (SI), as the trajectories hold them"
+)
+_HINT = ".worlds, .verdicts, .to_frame(), .verdicts_frame(), .plot()"
+
+
+def world_index(branches: Sequence[Branch], name: Any = None, removed: Any = None) -> int:
+    """The index of the world named ``name``, or removing the fault ``name``, or removing the
+    fault set ``name`` / ``removed`` (in any order); a KeyError lists the worlds."""
+    if name is not None and removed is not None:
+        raise TypeError("world: give the name or removed=..., not both")
+    if name is None and removed is None:
+        raise TypeError("world: give a world name, a fault id or removed=(fault ids)")
+    key = name if name is not None else removed
+    if isinstance(key, str):
+        if name is not None:
+            for i, b in enumerate(branches):
+                if b.name == key:
+                    return i
+        want: frozenset | None = frozenset([key])
+    elif isinstance(key, (Sequence, set, frozenset)) and all(isinstance(f, str) for f in key):
+        want = frozenset(key)
+    else:
+        raise TypeError(
+            "world: a world name or fault id (str) or a sequence of fault ids, got"
+            f" {type(key).__name__}"
+        )
+    for i, b in enumerate(branches):
+        if frozenset(b.removed) == want and not b.name.startswith("model:"):
+            return i
+    names = [b.name for b in branches]
+    raise KeyError(
+        f"no world {key!r}; worlds: {names} (by name, by a fault id removed: world('FMF1'), or"
+        " by the faults removed: world(removed=('FEF4', 'FMF1')))"
+    )
+
+
 @dataclass(frozen=True)
 class Explanation:
     """The result of a counterfactual comparison: data (``to_dict``, ``to_frame``); the
@@ -101,16 +140,89 @@ class Explanation:
 
     @property
     def factual(self) -> Branch:
+        """The factual world (the first)."""
         return self.branches[0]
 
+    @property
+    def worlds(self) -> tuple[Branch, ...]:
+        """Every world of the comparison, the factual one first (``branches`` is the older
+        name of the same tuple)."""
+        return self.branches
+
+    def world(
+        self,
+        name: str | Sequence[str] | None = None,
+        /,
+        *,
+        removed: str | Sequence[str] | None = None,
+    ) -> Branch:
+        """One world, by its name, by a fault id removed, or by the set of faults removed.
+
+        Parameters
+        ----------
+        name : str or sequence of str, optional
+            The world's name (``"do(FMF1=0)"``, ``"factual"``), a fault id (``"FMF1"``: the
+            world that removes it alone) or a sequence of fault ids (in any order).
+        removed : str or sequence of str, optional
+            The faults the world removes (``()``: the factual world).
+
+        Returns
+        -------
+        Branch
+            The world's name, removed faults, scores and events.
+
+        Raises
+        ------
+        KeyError
+            No such world; the message lists the worlds.
+        TypeError
+            ``name`` or ``removed`` of another type, or both given.
+
+        Examples
+        --------
+        >>> import counterfault as cf
+        >>> ex = cf.explain("overheating", duration=2.0, record_rate=None)
+        >>> ex.world("FMF1").name, ex.world(removed=("FMF1",)).name
+        ('do(FMF1=0)', 'do(FMF1=0)')
+        """
+        return self.branches[world_index(self.branches, name, removed)]
+
     def branch(self, name: str) -> Branch:
-        for b in self.branches:
-            if b.name == name:
-                return b
-        raise KeyError(name)
+        """The world named ``name`` (the older spelling of :meth:`world`)."""
+        return self.world(name)
+
+    @property
+    def units(self) -> dict[str, str]:
+        """The unit of each score the plant's symptom set titles (``max_Tw_C``: degC)."""
+        from counterfault.display.text import unit_of_title
+
+        out = {}
+        for title, key in self.symptom_set.table_columns(self.symptoms):
+            u = unit_of_title(title)
+            if u is not None:
+                out[key] = u
+        for key in self.factual.scores:
+            if key.endswith("_C"):
+                out.setdefault(key, "degC")
+        return out
 
     def to_frame(self) -> pd.DataFrame:
-        """One row per world with every score and event (a pandas DataFrame; the CSV)."""
+        """One row per world with every score and event.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Indexed by world name; columns ``removed``, every score, ``event_<name>``,
+            ``negative_control`` and ``identical_to_factual``.  ``frame.attrs["units"]``
+            gives the unit of each score; a name ending in ``_C`` is in degrees Celsius,
+            every other quantity is SI (trajectories hold temperatures in K).
+
+        Examples
+        --------
+        >>> import counterfault as cf
+        >>> cf.explain("overheating", duration=2.0, record_rate=None).to_frame().index[0]
+        'factual'
+        """
         import pandas as pd
 
         rows = []
@@ -121,7 +233,86 @@ class Explanation:
             row["negative_control"] = b.negative_control
             row["identical_to_factual"] = b.identical_to_factual
             rows.append(row)
-        return pd.DataFrame(rows)
+        df = pd.DataFrame(rows).set_index("world")
+        df.attrs["units"] = self.units
+        df.attrs["temperatures"] = TEMPERATURES
+        return df
+
+    def verdicts_frame(self) -> pd.DataFrame:
+        """One row per verdict (fault set, event): necessary, severity, contributes, text.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``fault``, ``removed``, ``symptom``, ``necessary``, ``severity``,
+            ``contributes``, ``negative_control``, ``text`` (the CSV ``verdicts.csv``);
+            ``frame.attrs["severity"]`` says what the severity measures.
+
+        Examples
+        --------
+        >>> import counterfault as cf
+        >>> ex = cf.explain("overheating", duration=2.0, record_rate=None)
+        >>> list(ex.verdicts_frame().columns[:3])
+        ['fault', 'removed', 'symptom']
+        """
+        import pandas as pd
+
+        df = pd.DataFrame([v.to_dict() for v in self.verdicts])
+        if len(df):
+            df["removed"] = ["+".join(v.removed) for v in self.verdicts]
+        df.attrs["severity"] = (
+            "the drop of the event's score when the fault set is removed, in the score's unit"
+            " (see Explanation.units)"
+        )
+        return df
+
+    def plot(self, *, ax: Any = None, path: Any = None) -> Any:
+        """Factual against counterfactual worlds, in the panels of the plant's symptom set.
+
+        Parameters
+        ----------
+        ax : sequence of matplotlib Axes, optional
+            One Axes per panel to draw into (default: a new figure).
+        path : str or os.PathLike, optional
+            Also save the figure there (PNG, SVG, PDF by the suffix).
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The figure (built without pyplot: the session's backend is unchanged).
+
+        Raises
+        ------
+        ValueError
+            Nothing was recorded (``record_rate=None``), or ``ax`` holds the wrong number of
+            Axes.
+
+        Examples
+        --------
+        >>> import counterfault as cf
+        >>> fig = cf.explain("overheating", duration=2.0).plot()
+        >>> len(fig.axes) > 0
+        True
+        """
+        from counterfault.display.plots import comparison_plot, saved
+
+        return saved(comparison_plot(self, ax=ax), path)
+
+    def __repr__(self) -> str:
+        from counterfault.display.text import explanation_tables, short_text
+
+        return short_text(self._header(), explanation_tables(self), _HINT)
+
+    def _repr_html_(self) -> str:
+        from counterfault.display.text import explanation_tables, html_block
+
+        return html_block(self._header(), explanation_tables(self), _HINT)
+
+    def _header(self) -> str:
+        return (
+            f"Explanation {self.scenario!r}: {len(self.branches)} worlds, dt = {self.dt:g} s,"
+            f" symptoms {', '.join(self.symptoms)}"
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return {
