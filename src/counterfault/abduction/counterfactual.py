@@ -27,6 +27,7 @@ import numpy as np
 from counterfault.abduction.estimate import Estimate, InadequateModel, abduce, posterior_worlds
 
 ROBUST = 0.95
+_HINT = ".worlds, .verdicts, .estimate, .to_frame(), .verdicts_frame(), .plot()"
 
 
 def excess(symptom_set: Any, scores: Mapping[str, float], event: str, st: Any) -> float:
@@ -78,13 +79,128 @@ class LogExplanation:
 
     @property
     def branches(self):
+        """The MAP comparison's worlds (the older name of :attr:`worlds`)."""
         return self.explanation.branches
 
+    @property
+    def worlds(self):
+        """The MAP comparison's worlds, the factual one first."""
+        return self.explanation.branches
+
+    def world(self, name: Any = None, /, *, removed: Any = None):
+        """One world of the MAP comparison (see
+        :meth:`counterfault.responsibility.analysis.Explanation.world`).
+
+        Parameters
+        ----------
+        name : str or sequence of str, optional
+            The world's name, a fault id removed, or the fault ids removed.
+        removed : str or sequence of str, optional
+            The faults the world removes.
+
+        Returns
+        -------
+        Branch
+            The world's scores and events.
+
+        Raises
+        ------
+        KeyError
+            No such world; the message lists the worlds.
+
+        Examples
+        --------
+        >>> lex.world("FMF1").name   # doctest: +SKIP
+        'do(FMF1=0)'
+        """
+        return self.explanation.world(name, removed=removed)
+
     def branch(self, name: str):
-        return self.explanation.branch(name)
+        """The world named ``name`` (the older spelling of :meth:`world`)."""
+        return self.explanation.world(name)
 
     def to_frame(self):
-        return self.explanation.to_frame()
+        """One row per world of the MAP comparison (see ``Explanation.to_frame``).
+
+        Returns
+        -------
+        pandas.DataFrame
+            Indexed by world; scores of the model estimated from the log.
+
+        Examples
+        --------
+        >>> lex.to_frame().index[0]   # doctest: +SKIP
+        'factual'
+        """
+        df = self.explanation.to_frame()
+        df.attrs["temperature_source"] = "T_w and T_h of the model estimated from the log"
+        return df
+
+    def verdicts_frame(self):
+        """One row per verdict with its probability over the posterior draws.
+
+        Returns
+        -------
+        pandas.DataFrame
+            The columns of ``Explanation.verdicts_frame`` and ``probability``, ``robust``,
+            ``margin``, ``margin_lo``, ``margin_hi``, ``note``.
+
+        Examples
+        --------
+        >>> lex.verdicts_frame()["probability"]   # doctest: +SKIP
+        """
+        import pandas as pd
+
+        rows = []
+        for v in self.verdicts:
+            d = v.to_dict()
+            lo, hi = d.pop("margin_interval")
+            d.update(margin_lo=lo, margin_hi=hi, removed="+".join(v.verdict.removed))
+            d.setdefault("note", None)
+            rows.append(d)
+        return pd.DataFrame(rows)
+
+    def plot(self, *, ax: Any = None, path: Any = None) -> Any:
+        """The MAP comparison's worlds (see ``Explanation.plot``).
+
+        Parameters
+        ----------
+        ax : sequence of matplotlib Axes, optional
+            One Axes per panel.
+        path : str or os.PathLike, optional
+            Also save the figure there.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The figure (the estimate's fit: ``.estimate.plot()``).
+
+        Examples
+        --------
+        >>> fig = lex.plot()   # doctest: +SKIP
+        """
+        return self.explanation.plot(ax=ax, path=path)
+
+    def _header(self) -> str:
+        ex = self.explanation
+        return (
+            f"LogExplanation {ex.scenario!r}: {len(ex.branches)} worlds from the estimate,"
+            f" {self.samples} posterior draws, {self.wall_seconds:.1f} s"
+        )
+
+    def __repr__(self) -> str:
+        from counterfault.display.text import explanation_tables, short_text
+
+        return short_text(
+            self._header(), explanation_tables(self.explanation, self.verdicts), _HINT
+        )
+
+    def _repr_html_(self) -> str:
+        from counterfault.display.text import explanation_tables, html_block
+
+        return html_block(
+            self._header(), explanation_tables(self.explanation, self.verdicts), _HINT
+        )
 
     def to_dict(self) -> dict[str, Any]:
         d = self.explanation.to_dict()

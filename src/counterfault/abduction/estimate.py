@@ -112,6 +112,9 @@ class FaultEstimate:
         }
 
 
+_HINT = ".to_frame(), .hidden_frame(), .to_dict(), .plot()"
+
+
 @dataclass(frozen=True)
 class Estimate:
     """What a log says about the factual plant, with its uncertainty (data only)."""
@@ -141,7 +144,16 @@ class Estimate:
         return all(v <= self.adequacy_limit for v in self.fit.values())
 
     def inadequacy(self) -> str:
+        """Why no verdict is given (the channels the model does not explain); for an
+        adequate estimate, a sentence saying it is adequate, with its worst residual."""
         bad = {k: v for k, v in self.fit.items() if v > self.adequacy_limit}
+        if not bad:
+            worst = max(self.fit, key=lambda k: self.fit[k], default=None)
+            shown = f" (worst: {worst} {self.fit[worst]:.3g})" if worst is not None else ""
+            return (
+                f"the fitted model explains the log: every normalised RMS residual is at most"
+                f" {self.adequacy_limit:g}{shown}"
+            )
         worst = ", ".join(f"{k}: {v:.3g}" for k, v in bad.items())
         return (
             f"the fitted model does not explain the log (normalised RMS residual {worst};"
@@ -226,6 +238,108 @@ class Estimate:
             "fit_seconds": self.seconds,
             "nfev": self.nfev,
         }
+
+    def to_frame(self) -> Any:
+        """The estimated parameters and candidate faults, one row each.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Indexed by name; columns ``kind`` (parameter or fault), ``estimate`` (a fault: its
+            magnitude), ``sd``, ``determined_by``, and for faults ``effective``,
+            ``healthy``, ``active``; SI units of the plant (``frame.attrs["units"]``).
+
+        Examples
+        --------
+        >>> est.to_frame().loc["FMF1", "active"]   # doctest: +SKIP
+        True
+        """
+        import pandas as pd
+
+        rows = []
+        for n, p in self.parameters.items():
+            rows.append(
+                {"name": n, "kind": "parameter", "estimate": p.estimate, "sd": p.sd}
+                | {"determined_by": p.determined_by}
+            )
+        for n, f in self.faults.items():
+            rows.append(
+                {"name": n, "kind": "fault", "estimate": f.magnitude, "sd": f.sd}
+                | {"determined_by": f.determined_by, "effective": f.effective}
+                | {"healthy": f.healthy, "active": f.active}
+            )
+        df = pd.DataFrame(rows).set_index("name")
+        units = {n: self.plant.parameter(n).unit for n in self.parameters}
+        units |= {n: self.plant.fault(n).unit for n in self.faults}
+        df.attrs["units"] = units
+        return df
+
+    def plot(self, truth: Any = None, *, ax: Any = None, path: Any = None) -> Any:
+        """Measured vs model bin means per channel with their residuals, and the hidden T_w
+        estimate with its 95 % band.
+
+        Parameters
+        ----------
+        truth : (array, array), optional
+            (t [s], true T_w [degC]) to draw beside the estimate (a simulated log).
+        ax : sequence of matplotlib Axes, optional
+            ``2 * (channels + 1)`` Axes, row by row (default: a new figure).
+        path : str or os.PathLike, optional
+            Also save the figure there.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The figure (built without pyplot: the session's backend is unchanged).
+
+        Raises
+        ------
+        ValueError
+            ``ax`` holds the wrong number of Axes.
+
+        Examples
+        --------
+        >>> fig = est.plot()   # doctest: +SKIP
+        """
+        from counterfault.display.plots import fit_plot, saved
+
+        return saved(fit_plot(self, truth, ax=ax), path, dpi=100)
+
+    def _tables(self) -> list[Any]:
+        from counterfault.display.text import Table, fmt_number
+
+        rows = [
+            [n, "parameter", fmt_number(p.estimate), fmt_number(p.sd), p.determined_by, ""]
+            for n, p in self.parameters.items()
+        ]
+        rows += [
+            [n, "fault", fmt_number(f.magnitude), fmt_number(f.sd), f.determined_by]
+            + ["active" if f.active else "INACTIVE"]
+            for n, f in self.faults.items()
+        ]
+        fit = ", ".join(f"{k} {v:.3g}" for k, v in self.fit.items())
+        notes = [f"fit (normalised RMS residual per channel): {fit}", self.inadequacy()]
+        notes += list(self.notes)
+        head = ["name", "kind", "estimate", "sd", "determined by", "state"]
+        return [Table(head, rows, None, notes)]
+
+    def _header(self) -> str:
+        ok = "adequate" if self.adequate else "NOT ADEQUATE"
+        return (
+            f"Estimate of {self.plant.name} from a log: {len(self.parameters)} parameters,"
+            f" {len(self.faults)} candidate faults, {ok} ({self.nfev} evaluations,"
+            f" {self.seconds:.2f} s)"
+        )
+
+    def __repr__(self) -> str:
+        from counterfault.display.text import short_text
+
+        return short_text(self._header(), self._tables(), _HINT)
+
+    def _repr_html_(self) -> str:
+        from counterfault.display.text import html_block
+
+        return html_block(self._header(), self._tables(), _HINT)
 
     def hidden_frame(self):
         """T_w(t) and T_h(t) bin means with their 95 % band (pandas; degrees Celsius)."""

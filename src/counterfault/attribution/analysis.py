@@ -13,7 +13,10 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas as pd
 
 from counterfault.attribution.actual_cause import Causation, Definition, causation
 from counterfault.attribution.coalitions import AttributionSetup, CoalitionTable, coalition_table
@@ -23,6 +26,10 @@ from counterfault.attribution.windows import (
     latest_preventing_removals,
     time_attribution,
 )
+
+#: the tables :meth:`Attribution.to_frame` gives
+KINDS = ("shapley", "banzhaf", "values", "interactions", "causes", "causation", "coalitions")
+_HINT = ".to_frame(kind) for kind in " + ", ".join(KINDS) + "; .plot()"
 
 
 @dataclass(frozen=True)
@@ -51,10 +58,199 @@ class Attribution:
     display: tuple[str, ...] = ()
     short: Mapping[str, str] = field(default_factory=dict)
     event_short: Mapping[str, str] = field(default_factory=dict)
+    #: the unit of each score the plant's symptom set titles (``max_Tw_C``: degC)
+    units: Mapping[str, str] = field(default_factory=dict)
 
     @property
     def faults(self) -> tuple[str, ...]:
+        """The candidate faults, in order."""
         return self.table.faults
+
+    def to_frame(self, kind: str = "shapley") -> pd.DataFrame:
+        """One of the attribution's tables as a DataFrame.
+
+        Parameters
+        ----------
+        kind : {"shapley", "banzhaf", "values", "interactions", "causes", "causation", \
+"coalitions"}
+            ``shapley`` / ``banzhaf``: one row per fault, one column per score;
+            ``values``: one row per (score, fault) with both values and v(all), v(none);
+            ``interactions``: one row per pair of faults, one column per score;
+            ``causes``: one row per actual cause of each event (its witness and size k);
+            ``causation``: one row per (event, fault): but-for, sufficient, responsibility;
+            ``coalitions``: one row per coalition world with its scores and events.
+
+        Returns
+        -------
+        pandas.DataFrame
+            ``frame.attrs["units"]``: the unit of each score (a value is in its score's
+            unit; a name ending in ``_C`` is in degrees Celsius).
+
+        Raises
+        ------
+        ValueError
+            An unknown ``kind`` (the message lists them).
+
+        Examples
+        --------
+        >>> import counterfault as cf
+        >>> a = cf.attribute("overheating", duration=5.0)
+        >>> list(a.to_frame("shapley").index)
+        ['FEF4', 'FMF1']
+        """
+        import pandas as pd
+
+        fs = self.faults
+
+        def names(c: Any) -> str:
+            return "+".join(f for f in fs if f in c)
+
+        if kind in ("shapley", "banzhaf"):
+            vals = self.shapley if kind == "shapley" else self.banzhaf
+            df = pd.DataFrame({s: [vals[s][f] for f in fs] for s in vals}, index=list(fs))
+            df.index.name = "fault"
+        elif kind == "values":
+            df = pd.DataFrame(
+                [
+                    {
+                        "score": s,
+                        "fault": f,
+                        "shapley": self.shapley[s][f],
+                        "banzhaf": self.banzhaf[s][f],
+                        "v_all": self.table[fs].scores[s],
+                        "v_none": self.table[()].scores[s],
+                    }
+                    for s in self.shapley
+                    for f in fs
+                ]
+            ).set_index(["score", "fault"])
+        elif kind == "interactions":
+            pairs = list(next(iter(self.interactions.values()), {}))
+            df = pd.DataFrame(
+                {s: [v[p] for p in pairs] for s, v in self.interactions.items()},
+                index=pd.MultiIndex.from_tuples(pairs, names=["fault_a", "fault_b"])
+                if pairs
+                else None,
+            )
+        elif kind == "causes":
+            df = pd.DataFrame(
+                [
+                    {
+                        "event": ev,
+                        "cause": names(x.faults),
+                        "witness": names(x.witness),
+                        "size_k": x.size,
+                        "definition": c.definition,
+                    }
+                    for ev, c in self.causation.items()
+                    for x in c.causes
+                ],
+                columns=["event", "cause", "witness", "size_k", "definition"],
+            )
+        elif kind == "causation":
+            df = pd.DataFrame(
+                [
+                    {
+                        "event": ev,
+                        "fault": f,
+                        "happened": c.happened,
+                        "but_for_necessary": c.but_for[f],
+                        "sufficient": c.sufficient[f],
+                        "responsibility": c.responsibility[f],
+                        "part_of_causes": "; ".join(
+                            names(x.faults) for x in c.causes if f in x.faults
+                        ),
+                    }
+                    for ev, c in self.causation.items()
+                    for f in fs
+                ]
+            ).set_index(["event", "fault"])
+        elif kind == "coalitions":
+            rows = []
+            for c in self.table.coalitions:
+                row: dict[str, Any] = {"present": names(c.present) or "none"}
+                row.update(c.scores)
+                row.update({f"event_{k}": v for k, v in c.events.items()})
+                rows.append(row)
+            df = pd.DataFrame(rows).set_index("present")
+        else:
+            raise ValueError(f"kind: {kind!r} is not a table of an attribution; kinds: {KINDS}")
+        df.attrs["units"] = dict(self.units)
+        df.attrs["temperatures"] = "a score whose name ends in _C is in degrees Celsius"
+        return df
+
+    def plot(self, kind: str = "values", *, ax: Any = None, path: Any = None) -> Any:
+        """The attribution as a figure.
+
+        Parameters
+        ----------
+        kind : {"values", "time"}, default "values"
+            ``values``: stacked Shapley and Banzhaf bars per score, from v(none) to v(all);
+            ``time``: each fault's share per window and accrued over time (``windows=True``).
+        ax : matplotlib Axes or sequence of Axes, optional
+            One Axes per panel to draw into (default: a new figure).
+        path : str or os.PathLike, optional
+            Also save the figure there.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The figure (built without pyplot: the session's backend is unchanged).
+
+        Raises
+        ------
+        ValueError
+            An unknown ``kind``, ``"time"`` without windows, or the wrong number of Axes.
+
+        Examples
+        --------
+        >>> import counterfault as cf
+        >>> fig = cf.attribute("overheating", duration=5.0).plot()
+        >>> fig.axes[0].get_title()
+        'max_Tw_C'
+        """
+        from counterfault.display.plots import attribution_plot, saved, time_plot
+
+        if kind == "values":
+            return saved(attribution_plot(self, ax=ax), path)
+        if kind == "time":
+            return saved(time_plot(self, ax=ax), path)
+        raise ValueError(f"kind: {kind!r} is not a figure of an attribution; kinds: values, time")
+
+    def _tables(self) -> list[Any]:
+        from counterfault.display.text import Table, fmt_degree, fmt_number
+
+        scs = [s for s in self.display if s in self.shapley] or list(self.shapley)[:2]
+        head = ["fault"] + [
+            f"{k} {self.short.get(s, s)}" for s in scs for k in ("Shapley", "Banzhaf")
+        ]
+        rows = [
+            [f] + [fmt_number(d[s][f]) for s in scs for d in (self.shapley, self.banzhaf)]
+            for f in self.faults
+        ]
+        notes = []
+        for ev, c in self.causation.items():
+            causes = "; ".join("+".join(f for f in self.faults if f in x.faults) for x in c.causes)
+            resp = ", ".join(f"{f} {fmt_degree(c.responsibility[f])}" for f in self.faults)
+            what = "happened" if c.happened else "did not happen"
+            notes.append(f"{ev} ({what}): actual causes {causes or 'none'}; responsibility {resp}")
+        return [Table(head, rows, None, notes)]
+
+    def _header(self) -> str:
+        return (
+            f"Attribution {self.scenario!r}: {len(self.faults)} faults ({', '.join(self.faults)}),"
+            f" {len(self.table.coalitions)} coalition worlds, {self.definition} HP"
+        )
+
+    def __repr__(self) -> str:
+        from counterfault.display.text import short_text
+
+        return short_text(self._header(), self._tables(), _HINT)
+
+    def _repr_html_(self) -> str:
+        from counterfault.display.text import html_block
+
+        return html_block(self._header(), self._tables(), _HINT)
 
     def to_dict(self) -> dict[str, Any]:
         """The ``--json`` object (its keys are an interface: other tools read them)."""
@@ -142,6 +338,7 @@ def attribute(
         display=display,
         short=_short_titles(setup, display),
         event_short=_event_short(setup),
+        units=_units(setup),
     )
 
 
@@ -156,6 +353,21 @@ def _display(setup: AttributionSetup, table: CoalitionTable) -> tuple[str, ...]:
 def _short_titles(setup: AttributionSetup, display: Sequence[str]) -> dict[str, str]:
     short = dict(getattr(setup.plant.symptoms, "short_titles", {}) or {})
     return {s: short.get(s, s) for s in display}
+
+
+def _units(setup: AttributionSetup) -> dict[str, str]:
+    from counterfault.display.text import unit_of_title
+
+    out = {}
+    try:
+        cols = setup.plant.symptoms.table_columns(setup.symptoms)
+    except (AttributeError, TypeError):  # pragma: no cover - a minimal symptom set
+        cols = []
+    for title, key in cols:
+        u = unit_of_title(title)
+        if u is not None:
+            out[key] = u
+    return out
 
 
 def _event_short(setup: AttributionSetup) -> dict[str, str]:

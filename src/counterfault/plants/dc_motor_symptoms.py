@@ -271,8 +271,22 @@ class MotorSymptoms:
         )
 
     def settings(self, analysis: Mapping[str, Any], u_max: float) -> ScoreSettings:
-        th, w, sec = analysis["thresholds"], analysis["weights"], analysis["sector"]
-        symptoms = analysis["symptoms"]
+        """Score settings from an [analysis] table; a table or key left out takes the
+        default of :class:`ScoreSettings` (a Case built in Python may give none)."""
+        d = ScoreSettings()
+        th = {
+            "Tw_lim_C": d.Tw_lim_C,
+            "Th_lim_C": d.Th_lim_C,
+            "R_theta_lim": d.R_theta_lim,
+            "R_I_lim": d.R_I_lim,
+            "saturation_fraction": d.saturation_fraction,
+            "severity_dTw_C": d.severity_dTw_C,
+        } | dict(analysis.get("thresholds") or {})
+        w = {"track": d.w_track, "current": d.w_current, "saturation": d.w_saturation}
+        w |= {"thermal": d.w_thermal, "angle": d.w_angle} | dict(analysis.get("weights") or {})
+        sec = {"theta0": d.diag_theta0, "delta_deg": math.degrees(d.diag_delta)}
+        sec |= dict(analysis.get("sector") or {})
+        symptoms = analysis.get("symptoms") or self.default
         return ScoreSettings(
             Tw_lim_C=th["Tw_lim_C"],
             Th_lim_C=th["Th_lim_C"],

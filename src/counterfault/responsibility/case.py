@@ -48,6 +48,8 @@ class Case:
     (e.g. the angle of a sector fault); they are kept when the factual world's parameters are
     replaced (:func:`~counterfault.responsibility.worlds.factual_with_parameters`).  ``options``
     are the analysis run's options (``record_rate`` for the figures, None for none).
+    ``settings`` (default: the plant symptom set's defaults for ``symptoms`` and the
+    controller's ``u_max``) say how worlds are scored.
     """
 
     name: str
@@ -61,7 +63,7 @@ class Case:
     seed: int = 0
     nominal: Mapping[str, float] = field(default_factory=dict)
     fixed: Mapping[str, float] = field(default_factory=dict)
-    settings: Any = None
+    settings: Any = None  # default: the plant's symptom set's, see the class doc
     symptoms: tuple[str, ...] = ()
     criteria: tuple[Criterion, ...] = ()
 
@@ -81,8 +83,18 @@ class Case:
         bad = [s for s in self.symptoms if s not in sym.names]
         if bad:
             raise CaseError(f"symptoms: unknown {bad}; {self.plant.name}'s: {list(sym.names)}")
-        if self.settings is None:
-            raise CaseError("settings: no score settings (the plant's symptom set makes them)")
+        if self.settings is None:  # the symptom set's defaults, for the case's symptoms
+            u_max = getattr(self.controller, "u_max", None)
+            if u_max is None:
+                raise CaseError(
+                    "settings: no score settings, and the controller has no u_max to take the"
+                    " plant's default settings with"
+                )
+            try:
+                st = sym.settings({"symptoms": list(self.symptoms)}, float(u_max))
+            except (KeyError, TypeError, ValueError) as exc:
+                raise CaseError(f"settings: the plant's default settings failed: {exc}") from None
+            object.__setattr__(self, "settings", st)
         try:
             self.factual.validate(self.plant)
         except ValueError as exc:

@@ -16,6 +16,9 @@ if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
 
+_HINT = ".frame(world), .to_pandas(), .to_xarray(), .summary(world), .plot(world)"
+
+
 @dataclass(frozen=True)
 class BatchResult:
     """What one batch run produced.
@@ -115,6 +118,201 @@ class BatchResult:
             data[name] = self.records[w, c]
         data.update(self.shared)
         return pd.DataFrame(data)
+
+    @property
+    def units(self) -> dict[str, str]:
+        """The unit of every channel (SI: states, inputs and the actuators' commands as the
+        plant declares them, ``<sensor>_meas`` and ``ref`` in the sensor's unit; ``t`` in s;
+        temperatures in K)."""
+        p = self.plant
+        out = {"t": "s"}
+        out.update({s.name: s.unit for s in p.states})
+        out.update({u.name: u.unit for u in p.inputs})
+        out.update({a.name: a.unit for a in p.algebraics})
+        out.update({f"{s.name}_meas": s.unit for s in p.sensors})
+        out["ref"] = p.sensor(p.controlled).unit
+        for s in p.sensors:
+            out[f"ref_{s.name}"] = s.unit
+        names = set(self.channels) | set(self.shared) | {"t"}
+        return {k: v for k, v in out.items() if k in names}
+
+    def _recorded_rows(self, worlds: Any) -> list[int]:
+        if self.records is None:
+            raise ValueError("nothing was recorded (record_rate=None)")
+        if worlds is None:
+            return list(range(self.records.shape[0]))
+        if isinstance(worlds, (str, int)):
+            worlds = [worlds]
+        if not isinstance(worlds, (list, tuple)):
+            raise TypeError(
+                "worlds must be a world name or index, a list of them, or None (every recorded"
+                f" world), got {type(worlds).__name__}"
+            )
+        return [self._row(w) for w in worlds]
+
+    def to_pandas(self, worlds: Any = None) -> pd.DataFrame:
+        """The recorded trajectories of several worlds as one long frame.
+
+        Parameters
+        ----------
+        worlds : str, int or list of them, optional
+            The worlds (names or indices); default every recorded world.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Indexed by (``world``, ``t`` [s]); one column per channel (true states, the
+            actuators' commands, ``<sensor>_meas``, exogenous inputs, ``ref``), SI units
+            (temperatures in K) listed in ``frame.attrs["units"]``.  ``.reset_index()``
+            gives the long form with ``world`` and ``t`` columns.
+
+        Raises
+        ------
+        ValueError
+            Nothing recorded, or a world that was not recorded.
+        KeyError
+            An unknown world (the message lists the worlds).
+
+        Examples
+        --------
+        >>> import counterfault as cf
+        >>> df = cf.simulate("overheating", duration=0.5).to_pandas()
+        >>> df.index.names
+        FrozenList(['world', 't'])
+        """
+        import pandas as pd
+
+        rows = self._recorded_rows(worlds)
+        n = len(self.time)
+        data: dict[str, Any] = {}
+        for c, name in enumerate(self.channels):
+            data[name] = np.concatenate([self.records[w, c] for w in rows])
+        for name, v in self.shared.items():
+            data[name] = np.tile(v, len(rows))
+        index = pd.MultiIndex.from_arrays(
+            [np.repeat([self.names[w] for w in rows], n), np.tile(self.time, len(rows))],
+            names=["world", "t"],
+        )
+        df = pd.DataFrame(data, index=index)
+        df.attrs["units"] = self.units
+        df.attrs["temperatures"] = "K (SI), as every trajectory"
+        return df
+
+    def to_xarray(self, worlds: Any = None) -> Any:
+        """The recorded trajectories as an :class:`xarray.Dataset` over world and time.
+
+        Parameters
+        ----------
+        worlds : str, int or list of them, optional
+            The worlds (names or indices); default every recorded world.
+
+        Returns
+        -------
+        xarray.Dataset
+            Dimensions ``world`` and ``t`` [s]; each channel a variable over (world, t), the
+            shared inputs and ``ref`` over t alone; ``ds[name].attrs["units"]`` (SI,
+            temperatures in K).
+
+        Raises
+        ------
+        ImportError
+            xarray is not installed (``pip install 'counterfault[xarray]'``).
+
+        Examples
+        --------
+        >>> import counterfault as cf
+        >>> ds = cf.simulate("overheating", duration=0.5).to_xarray()  # doctest: +SKIP
+        >>> ds["T_w"].dims                                             # doctest: +SKIP
+        ('world', 't')
+        """
+        try:
+            import xarray as xr
+        except ImportError:
+            raise ImportError(
+                "to_xarray needs xarray: pip install 'counterfault[xarray]'"
+            ) from None
+        rows = self._recorded_rows(worlds)
+        units = self.units
+        data = {
+            name: (("world", "t"), self.records[rows, c], {"units": units.get(name, "")})
+            for c, name in enumerate(self.channels)
+        }
+        for name, v in self.shared.items():
+            data[name] = (("t",), v, {"units": units.get(name, "")})
+        return xr.Dataset(
+            data,
+            coords={
+                "world": [self.names[w] for w in rows],
+                "t": ("t", self.time, {"units": "s"}),
+            },
+            attrs={"plant": self.plant.name, "dt_s": self.dt, "temperatures": "K (SI)"},
+        )
+
+    def plot(self, world: str | int = 0, *, ax: Any = None, path: Any = None) -> Any:
+        """The panels the plant declares for one recorded world.
+
+        Parameters
+        ----------
+        world : str or int, default 0
+            The world (name or index).
+        ax : sequence of matplotlib Axes, optional
+            One Axes per panel to draw into (default: a new figure).
+        path : str or os.PathLike, optional
+            Also save the figure there.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The figure (built without pyplot: the session's backend is unchanged).
+
+        Raises
+        ------
+        ValueError
+            The world was not recorded, or ``ax`` holds the wrong number of Axes.
+
+        Examples
+        --------
+        >>> import counterfault as cf
+        >>> fig = cf.simulate("overheating", duration=0.5).plot()
+        >>> len(fig.axes)
+        5
+        """
+        from counterfault.display.plots import saved, trajectory_plot
+
+        return saved(trajectory_plot(self, world, ax=ax), path)
+
+    def _tables(self) -> list[Any]:
+        from counterfault.display.text import Table, fmt_number
+
+        rows = []
+        for w, world in enumerate(self.worlds):
+            faults = ", ".join(f"{f.id}={fmt_number(f.magnitude)}" for f in world.faults) or "-"
+            fin = self.final(w)
+            rows.append(
+                [world.name, faults, "yes" if self.recorded(w) else "no"]
+                + [fmt_number(fin[s]) for s in self.plant.state_names]
+            )
+        head = ["world", "faults", "recorded"] + [
+            f"{s} end [{self.units.get(s, '')}]" for s in self.plant.state_names
+        ]
+        return [Table(head, rows)]
+
+    def _header(self) -> str:
+        return (
+            f"BatchResult of {self.plant.name}: {len(self.worlds)} world(s), {self.duration:g} s"
+            f" at dt = {self.dt:g} s, {len(self.time)} recorded times, channels"
+            f" {', '.join(self.channels)}"
+        )
+
+    def __repr__(self) -> str:
+        from counterfault.display.text import short_text
+
+        return short_text(self._header(), self._tables(), _HINT)
+
+    def _repr_html_(self) -> str:
+        from counterfault.display.text import html_block
+
+        return html_block(self._header(), self._tables(), _HINT)
 
     def final(self, world: str | int = 0) -> dict[str, float]:
         w = self.index(world)
