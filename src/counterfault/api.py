@@ -165,9 +165,18 @@ def _log_from_frame(frame: Any, plant: Plant, columns: Any) -> Log:
     from counterfault.abduction.log import LogError
     from counterfault.io.log import read_log
 
+    try:  # Parquet keeps every bit and is fast; CSV (repr floats) where pyarrow is missing
+        import pyarrow  # noqa: F401
+
+        suffix = ".parquet"
+    except ImportError:
+        suffix = ".csv"
     with tempfile.TemporaryDirectory(prefix="counterfault-log-") as d:
-        path = Path(d) / "log.csv"
-        frame.to_csv(path, index=False)
+        path = Path(d) / f"log{suffix}"
+        if suffix == ".parquet":
+            frame.to_parquet(path, index=False)
+        else:
+            frame.to_csv(path, index=False)
         try:
             log = read_log(path, plant, columns=columns)
         except LogError as exc:

@@ -214,6 +214,21 @@ class Plant:
     summary: Mapping[str, tuple[str, str, float]] = field(default_factory=dict)
     gates: tuple[str, ...] = ()
 
+    def __repr__(self) -> str:
+        """What the plant is made of, in one line per kind (the full data: its fields)."""
+
+        def names(items: Any) -> str:
+            shown = [x.name if hasattr(x, "name") else x.id for x in items]
+            text = ", ".join(shown[:12]) + (f", ... ({len(shown)})" if len(shown) > 12 else "")
+            return f"{len(shown)} ({text})" if shown else "0"
+
+        return (
+            f"Plant {self.name!r}: states {names(self.states)}; inputs {names(self.inputs)};"
+            f" parameters {names(self.parameters)}; faults {names(self.faults)}; sensors"
+            f" {names(self.sensors)}; loops"
+            f" {', '.join(f'{lp.sensor} -> {lp.actuator}' for lp in self.loops)}"
+        )
+
     def __post_init__(self) -> None:
         names: list[str] = (
             [p.name for p in self.parameters]
