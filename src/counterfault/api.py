@@ -181,7 +181,7 @@ def _log_from_frame(frame: Any, plant: Plant, columns: Any) -> Log:
             log = read_log(path, plant, columns=columns)
         except LogError as exc:
             raise LogError(str(exc).replace(str(path), "log (DataFrame)")) from None
-    return replace(log, source="DataFrame")
+    return replace(log, source="log (DataFrame)")
 
 
 def _is_frame(x: Any) -> bool:

@@ -174,7 +174,9 @@ class Attribution:
                 rows.append(row)
             df = pd.DataFrame(rows).set_index("present")
         else:
-            raise ValueError(f"kind: {kind!r} is not a table of an attribution; kinds: {KINDS}")
+            raise ValueError(
+                f"kind: {kind!r} is not a table of an attribution; kinds: {', '.join(KINDS)}"
+            )
         df.attrs["units"] = dict(self.units)
         df.attrs["temperatures"] = "a score whose name ends in _C is in degrees Celsius"
         return df
