@@ -390,3 +390,26 @@ def test_public_functions_and_result_methods_have_numpydoc_sections(fn):
     want = ["Returns", "Examples"] + (["Parameters"] if takes else [])
     missing = [s for s in want if not re.search(rf"^{s}\n-+$", doc, re.M)]
     assert not missing, f"{fn.__qualname__}: no {missing} section"
+
+
+DOCTESTED = [
+    "counterfault.api",
+    "counterfault.sim.result",
+    "counterfault.responsibility.analysis",
+    "counterfault.attribution.analysis",
+    "counterfault.io.scenario",
+    "counterfault.io.plantfile",
+    "counterfault.abduction.estimate",
+    "counterfault.abduction.counterfactual",
+]
+
+
+@pytest.mark.parametrize("module", DOCTESTED)
+def test_the_examples_in_the_docstrings_give_what_they_show(module):
+    import doctest
+    import importlib
+
+    result = doctest.testmod(
+        importlib.import_module(module), optionflags=doctest.ELLIPSIS, verbose=False
+    )
+    assert result.failed == 0

@@ -116,7 +116,23 @@ class LogExplanation:
         return self.explanation.world(name, removed=removed)
 
     def branch(self, name: str):
-        """The world named ``name`` (the older spelling of :meth:`world`)."""
+        """The world named ``name`` (the older spelling of :meth:`world`).
+
+        Parameters
+        ----------
+        name : str
+            As :meth:`world` takes it.
+
+        Returns
+        -------
+        Branch
+            The world of the MAP comparison.
+
+        Examples
+        --------
+        >>> lex.branch("factual").removed   # doctest: +SKIP
+        ()
+        """
         return self.explanation.world(name)
 
     def to_frame(self):
@@ -203,6 +219,19 @@ class LogExplanation:
         )
 
     def to_dict(self) -> dict[str, Any]:
+        """The ``--json`` object of ``explain --log``.
+
+        Returns
+        -------
+        dict
+            The MAP comparison's object with verdict probabilities and the ``abduction``
+            estimate.
+
+        Examples
+        --------
+        >>> lex.to_dict()["abduction"]["samples"]   # doctest: +SKIP
+        4
+        """
         d = self.explanation.to_dict()
         d["temperature_source"] = "T_w and T_h of the model estimated from the log"
         d["verdicts"] = [v.to_dict() for v in self.verdicts]

@@ -144,8 +144,19 @@ class Estimate:
         return all(v <= self.adequacy_limit for v in self.fit.values())
 
     def inadequacy(self) -> str:
-        """Why no verdict is given (the channels the model does not explain); for an
-        adequate estimate, a sentence saying it is adequate, with its worst residual."""
+        """Why no verdict is given: the channels the model does not explain.
+
+        Returns
+        -------
+        str
+            The refusal, naming each channel past ``adequacy_limit`` and its residual; for
+            an adequate estimate, a sentence saying so, with its worst residual.
+
+        Examples
+        --------
+        >>> est.inadequacy()   # doctest: +SKIP
+        'the fitted model explains the log: every normalised RMS residual is at most 3 (...)'
+        """
         bad = {k: v for k, v in self.fit.items() if v > self.adequacy_limit}
         if not bad:
             worst = max(self.fit, key=lambda k: self.fit[k], default=None)
@@ -163,7 +174,23 @@ class Estimate:
         )
 
     def values(self, x: np.ndarray | None = None) -> dict[str, float]:
-        """Effective values of every parameter (nominal where not fitted) and additive faults."""
+        """Effective values of every parameter (nominal where not fitted) and additive faults.
+
+        Parameters
+        ----------
+        x : numpy.ndarray, optional
+            A point in the fit's coordinates (default: the MAP).
+
+        Returns
+        -------
+        dict of str to float
+            Values [SI] by name.
+
+        Examples
+        --------
+        >>> est.values()["R0"]   # doctest: +SKIP
+        0.299
+        """
         x = self.x if x is None else x
         v = dict(self.nominal)
         for n, xi in zip(self.names, x, strict=True):
@@ -173,9 +200,29 @@ class Estimate:
     def world(
         self, name: str = "factual", rng: np.random.Generator | None = None, group: int = 0
     ) -> World:
-        """The estimated factual world: the MAP (``rng`` None: healthy values at their prior
-        centres) or one posterior sample (effective values from the Laplace posterior, healthy
-        values and the unfitted uncertain parameters from their priors)."""
+        """The estimated factual world: the MAP or one posterior sample.
+
+        Parameters
+        ----------
+        name : str, default "factual"
+            The world's name.
+        rng : numpy.random.Generator, optional
+            None: the MAP, healthy values at their prior centres; a generator: one posterior
+            sample (effective values from the Laplace posterior, healthy values and the
+            unfitted uncertain parameters from their priors).
+        group : int, default 0
+            The world's noise group.
+
+        Returns
+        -------
+        World
+            Parameters and fault magnitudes of the estimated plant.
+
+        Examples
+        --------
+        >>> est.world().faults[0].id   # doctest: +SKIP
+        'FEF4'
+        """
         if rng is None:
             v = self.values()
         else:
@@ -227,6 +274,19 @@ class Estimate:
         )
 
     def to_dict(self) -> dict[str, Any]:
+        """The estimate as ``estimate.json`` holds it.
+
+        Returns
+        -------
+        dict
+            ``parameters``, ``faults``, ``fit``, ``adequate``, ``adequacy_limit``,
+            ``bin_width_s``, ``notes``, ``fit_seconds``, ``nfev``.
+
+        Examples
+        --------
+        >>> est.to_dict()["adequate"]   # doctest: +SKIP
+        True
+        """
         return {
             "parameters": {k: p.to_dict() for k, p in self.parameters.items()},
             "faults": {k: f.to_dict() for k, f in self.faults.items()},
@@ -342,7 +402,19 @@ class Estimate:
         return html_block(self._header(), self._tables(), _HINT)
 
     def hidden_frame(self):
-        """T_w(t) and T_h(t) bin means with their 95 % band (pandas; degrees Celsius)."""
+        """The hidden temperatures over time, with their 95 % band.
+
+        Returns
+        -------
+        pandas.DataFrame
+            ``t_s`` (bin start [s]) and ``T_w_C``, ``T_w_lo_C``, ``T_w_hi_C`` (and the same
+            for ``T_h``) in degrees Celsius (the names say so).
+
+        Examples
+        --------
+        >>> est.hidden_frame().columns[0]   # doctest: +SKIP
+        't_s'
+        """
         import pandas as pd
 
         data: dict[str, Any] = {"t_s": self.hidden_t}

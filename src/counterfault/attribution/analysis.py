@@ -255,7 +255,19 @@ class Attribution:
         return html_block(self._header(), self._tables(), _HINT)
 
     def to_dict(self) -> dict[str, Any]:
-        """The ``--json`` object (its keys are an interface: other tools read them)."""
+        """The ``--json`` object (its keys are an interface: other tools read them).
+
+        Returns
+        -------
+        dict
+            ``faults``, ``coalitions``, ``shapley``, ``banzhaf``, ``interactions``,
+            ``actual_causes``, ``responsibility``, ``windows``.
+
+        Examples
+        --------
+        >>> a.to_dict()["faults"]   # doctest: +SKIP
+        ['FEF4', 'FMF1']
+        """
         fs = self.faults
 
         def ordered(c) -> list[str]:

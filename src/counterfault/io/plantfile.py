@@ -265,8 +265,34 @@ def _symptoms(f: PlantF) -> Any:
 
 
 def plant_from_data(data: Mapping[str, Any], source: str = "<plant>") -> Plant:
-    """Validate a plant-file mapping and build the :class:`Plant`; raise
-    :class:`PlantFileError` naming ``source`` and the field path of every problem."""
+    """Build a plant from a dict of the plant-file schema (docs/plants.md), validated.
+
+    Parameters
+    ----------
+    data : mapping
+        The plant file's tables: ``name``, ``parameters``, ``inputs``, ``states``,
+        ``algebraics``, ``faults``, ``sensors``, ``loops``, ``symptoms``, ``panels``, ...
+    source : str, default "<plant>"
+        Where the data came from, the first word of every error message.
+
+    Returns
+    -------
+    Plant
+        The plant, ready for a scenario (``parse_scenario({"plant": plant, ...})``) or
+        :func:`counterfault.simulate`.
+
+    Raises
+    ------
+    PlantFileError
+        Every problem, naming ``source`` and the field path (``states.h.derivative: ...``).
+
+    Examples
+    --------
+    >>> import counterfault as cf
+    >>> cf.plant_from_data({"name": "x", "parameters": {}, "inputs": {}})  # doctest: +SKIP
+    Traceback (most recent call last):
+    PlantFileError: <plant>: invalid plant file ...
+    """
     try:
         f = PlantF.model_validate(data)
     except ValidationError as exc:
@@ -356,7 +382,31 @@ def builtin_plants() -> dict[str, Callable[..., Plant]]:
 
 
 def load_plant(spec: str, edition: str = "current") -> Plant:
-    """A built-in plant by name, or the plant file at path ``spec``."""
+    """A built-in plant by name, or the plant file at path ``spec``.
+
+    Parameters
+    ----------
+    spec : str
+        ``dc_motor``, ``three_tank``, or the path of a plant file (``*.toml``).
+    edition : {"current", "older"}, default "current"
+        The motor's datasheet edition (other plants have one).
+
+    Returns
+    -------
+    Plant
+        The plant.
+
+    Raises
+    ------
+    PlantFileError
+        Neither a built-in name nor a readable, valid plant file.
+
+    Examples
+    --------
+    >>> from counterfault import load_plant
+    >>> load_plant("three_tank").name
+    'three_tank'
+    """
     plants = builtin_plants()
     if spec in plants:
         return plants[spec](edition)

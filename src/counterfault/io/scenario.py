@@ -1067,7 +1067,32 @@ def _format(exc: ValidationError, data: Any = None) -> str:
 
 
 def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario:
-    """Validate a scenario mapping; raise :class:`ScenarioError` listing every problem."""
+    """Validate a scenario given as data (the tables of a scenario file, as a dict).
+
+    Parameters
+    ----------
+    data : dict
+        The scenario's fields as a TOML file holds them; ``"plant"`` may be an in-memory
+        :class:`~counterfault.scm.model.Plant` in place of a name or a plant file.
+    source : str, default "<scenario>"
+        Where the data came from, the first word of every error message.
+
+    Returns
+    -------
+    Scenario
+        The validated, frozen scenario.
+
+    Raises
+    ------
+    ScenarioError
+        Every problem, each with its field path and rule (``faults[1].delta: ...``).
+
+    Examples
+    --------
+    >>> from counterfault import parse_scenario
+    >>> parse_scenario({"duration": 1.0, "faults": [{"id": "FMF1", "relative": 5.0}]}).dt
+    0.0001
+    """
     if not isinstance(data, dict):
         raise ScenarioError(f"{source}: a scenario is a table, got {type(data).__name__}")
     flags: list[str] = []
@@ -1108,7 +1133,34 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a TOML scenario file (or a built-in scenario name)."""
+    """Read and validate a TOML scenario file, or a built-in scenario.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The scenario file, or a built-in scenario name (``counterfault scenarios`` lists
+        them: ``overheating``, ``angle-ripple``, ``overdetermined``, ``three-tank``).
+
+    Returns
+    -------
+    Scenario
+        The validated, frozen scenario (edit it with ``replace``, ``with_parameters``,
+        ``with_fault``).
+
+    Raises
+    ------
+    TypeError
+        ``path`` is not a str or os.PathLike.
+    ScenarioError
+        A missing or unreadable file, invalid TOML, or every problem of its content with its
+        field path.
+
+    Examples
+    --------
+    >>> from counterfault import load_scenario
+    >>> load_scenario("overheating").duration
+    1200.0
+    """
     from counterfault.io.builtin import builtin_path
 
     if isinstance(path, bool) or not isinstance(path, (str, os.PathLike)):

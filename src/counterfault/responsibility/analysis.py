@@ -188,7 +188,28 @@ class Explanation:
         return self.branches[world_index(self.branches, name, removed)]
 
     def branch(self, name: str) -> Branch:
-        """The world named ``name`` (the older spelling of :meth:`world`)."""
+        """The world named ``name`` (the older spelling of :meth:`world`).
+
+        Parameters
+        ----------
+        name : str
+            As :meth:`world` takes it.
+
+        Returns
+        -------
+        Branch
+            The world.
+
+        Raises
+        ------
+        KeyError
+            No such world; the message lists the worlds.
+
+        Examples
+        --------
+        >>> ex.branch("do(FMF1=0)") is ex.world("FMF1")   # doctest: +SKIP
+        True
+        """
         return self.world(name)
 
     @property
@@ -315,6 +336,19 @@ class Explanation:
         )
 
     def to_dict(self) -> dict[str, Any]:
+        """The ``--json`` object (its keys are an interface: other tools read them).
+
+        Returns
+        -------
+        dict
+            ``scenario``, ``dt``, ``symptoms``, ``temperature_source``, ``branches`` (the
+            worlds) and ``verdicts``.
+
+        Examples
+        --------
+        >>> sorted(ex.to_dict())[:2]   # doctest: +SKIP
+        ['branches', 'dt']
+        """
         return {
             "scenario": self.scenario,
             "dt": self.dt,

@@ -71,6 +71,29 @@ class BatchResult:
         return tuple(w.name for w in self.worlds)
 
     def index(self, world: str | int) -> int:
+        """The position of a world in the batch.
+
+        Parameters
+        ----------
+        world : str or int
+            The world's name, or its index (negative from the end).
+
+        Returns
+        -------
+        int
+            Its index in ``worlds``.
+
+        Raises
+        ------
+        KeyError
+            No such world; the message lists the worlds (or the index range).
+
+        Examples
+        --------
+        >>> import counterfault as cf
+        >>> cf.simulate("overheating", duration=0.1).index("factual")
+        0
+        """
         if isinstance(world, int):
             n = len(self.worlds)
             if not -n <= world < n:
@@ -82,7 +105,24 @@ class BatchResult:
             raise KeyError(f"no world {world!r}; worlds: {list(self.names)}") from None
 
     def recorded(self, world: str | int) -> bool:
-        """Whether ``world``'s trajectory was recorded."""
+        """Whether ``world``'s trajectory was recorded.
+
+        Parameters
+        ----------
+        world : str or int
+            The world's name or index.
+
+        Returns
+        -------
+        bool
+            False with ``record_rate=None``, or for a world after ``record_worlds``.
+
+        Examples
+        --------
+        >>> import counterfault as cf
+        >>> cf.simulate("overheating", duration=0.1, record_rate=None).recorded(0)
+        False
+        """
         return self.records is not None and self.index(world) < self.records.shape[0]
 
     def _row(self, world: str | int) -> int:
@@ -98,7 +138,33 @@ class BatchResult:
         return w
 
     def channel(self, name: str, world: str | int = 0) -> np.ndarray:
-        """One recorded channel of one world."""
+        """One recorded channel of one world.
+
+        Parameters
+        ----------
+        name : str
+            A channel (``T_w``, ``omega_meas``) or a shared input (``ref``, ``M_L``).
+        world : str or int, default 0
+            The world's name or index.
+
+        Returns
+        -------
+        numpy.ndarray
+            Its values at :attr:`time`, in the unit of :attr:`units`.
+
+        Raises
+        ------
+        KeyError
+            An unknown channel (the message lists them) or world.
+        ValueError
+            The world was not recorded.
+
+        Examples
+        --------
+        >>> import counterfault as cf
+        >>> cf.simulate("overheating", duration=0.1).channel("T_w").shape
+        (100,)
+        """
         w = self._row(world)
         if name in self.shared:
             return self.shared[name]
@@ -109,7 +175,30 @@ class BatchResult:
         return self.records[w, self.channels.index(name)]
 
     def frame(self, world: str | int = 0) -> pd.DataFrame:
-        """The recorded trajectory of one world as a DataFrame (column ``t`` in s, SI units)."""
+        """The recorded trajectory of one world (what ``counterfault simulate`` writes).
+
+        Parameters
+        ----------
+        world : str or int, default 0
+            The world's name or index.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Column ``t`` [s] and one column per channel and shared input, SI units
+            (temperatures in K; ``frame.attrs["units"]``); it reads back as a log.
+
+        Raises
+        ------
+        ValueError
+            The world was not recorded.
+
+        Examples
+        --------
+        >>> import counterfault as cf
+        >>> cf.simulate("overheating", duration=0.1).frame().columns[0]
+        't'
+        """
         import pandas as pd
 
         w = self._row(world)
@@ -117,7 +206,9 @@ class BatchResult:
         for c, name in enumerate(self.channels):
             data[name] = self.records[w, c]
         data.update(self.shared)
-        return pd.DataFrame(data)
+        df = pd.DataFrame(data)
+        df.attrs["units"] = self.units
+        return df
 
     @property
     def units(self) -> dict[str, str]:
@@ -275,7 +366,7 @@ class BatchResult:
         >>> import counterfault as cf
         >>> fig = cf.simulate("overheating", duration=0.5).plot()
         >>> len(fig.axes)
-        5
+        4
         """
         from counterfault.display.plots import saved, trajectory_plot
 
@@ -315,11 +406,48 @@ class BatchResult:
         return html_block(self._header(), self._tables(), _HINT)
 
     def final(self, world: str | int = 0) -> dict[str, float]:
+        """The state of one world at the end of the run.
+
+        Parameters
+        ----------
+        world : str or int, default 0
+            The world's name or index.
+
+        Returns
+        -------
+        dict of str to float
+            Each state's value [SI], from which a new run can start.
+
+        Examples
+        --------
+        >>> import counterfault as cf
+        >>> sorted(cf.simulate("overheating", duration=0.1).final())[:2]
+        ['T_h', 'T_w']
+        """
         w = self.index(world)
         return {k: float(v[w]) for k, v in self.final_state.items()}
 
     def summary(self, world: str | int = 0) -> dict[str, Any]:
-        """Key figures of one world (temperatures also in degrees Celsius, as the paper)."""
+        """Key figures of one world (``summary.json`` of ``counterfault simulate``).
+
+        Parameters
+        ----------
+        world : str or int, default 0
+            The world's name or index.
+
+        Returns
+        -------
+        dict
+            The world's name, fault magnitudes, dt, duration, final state and the figures the
+            plant declares (``Plant.summary``: a key ending in ``_C`` is in degC), and the RMS
+            tracking error of the controlled output.
+
+        Examples
+        --------
+        >>> import counterfault as cf
+        >>> cf.simulate("overheating", duration=0.1).summary()["world"]
+        'factual'
+        """
         w = self.index(world)
         out: dict[str, Any] = {
             "world": self.names[w],
