@@ -177,8 +177,10 @@ def test_open_loop_steady_levels_equal_the_hand_computed_ones(tank):
 
 
 def test_the_level_loops_hold_their_setpoints_and_t3_sits_between(tank):
-    sc = load_scenario("three-tank").model_copy(update={"faults": [], "duration": 1500.0})
-    case = sc.model_copy(update={"analysis": None, "robustness": None})
+    # one validated copy: a scenario without faults cannot keep the [analysis] that removes them
+    case = load_scenario("three-tank").replace(
+        faults=[], duration=1500.0, analysis=None, robustness=None
+    )
     plant = case.build_plant()
     res = simulate(
         plant,
