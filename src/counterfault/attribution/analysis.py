@@ -100,6 +100,8 @@ class Attribution:
         """
         import pandas as pd
 
+        if not isinstance(kind, str):
+            raise TypeError(f"kind must be a str (one of {', '.join(KINDS)}), got {kind!r}")
         fs = self.faults
 
         def names(c: Any) -> str:
