@@ -23,5 +23,6 @@ res = simulate(
     options=SimOptions(duration=2.0),
 )
 df = res.frame("factual")  # pandas DataFrame: true states, inputs, measurements, reference (SI)
+fig = res.plot("factual")  # a matplotlib Figure; fig.savefig("factual.png") writes it
 print(df[["t", "theta", "theta_meas", "i_a", "T_w"]].tail(3).to_string(index=False))
 print({w: round(res.final(w)["T_w"] - 273.15, 3) for w in res.names})
