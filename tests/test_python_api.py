@@ -199,6 +199,10 @@ def test_every_entry_point_refuses_a_wrong_type_naming_the_argument():
     ):
         with pytest.raises(TypeError, match="scenario must be a Case, a Scenario, a scenario"):
             call()
+    from counterfault.attribution import attribute as attribute_setup
+
+    with pytest.raises(TypeError, match="setup must be an AttributionSetup.*counterfault.attr"):
+        attribute_setup(cf.load_scenario("overheating"))
     with pytest.raises(TypeError, match="log must be a Log, a pandas DataFrame or a CSV"):
         cf.explain("overheating", log=3)
     with pytest.raises(TypeError, match="samples must be an int"):

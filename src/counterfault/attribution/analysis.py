@@ -311,6 +311,12 @@ def attribute(
     """Attribute every score and event of ``setup`` among ``faults`` (default: the active).
     ``window_score`` (default: the first score the plant's symptom set shows, the motor's
     ``max_Tw_C``) is attributed over ``n_windows`` windows when ``windows``."""
+    if not isinstance(setup, AttributionSetup):
+        raise TypeError(
+            f"setup must be an AttributionSetup, got {type(setup).__name__}"
+            " (counterfault.attribute takes a scenario in any form: a name, a file, a Scenario"
+            " or a Case)"
+        )
     t0 = time.perf_counter()
     table = coalition_table(setup, faults, progress)
     display = _display(setup, table)
