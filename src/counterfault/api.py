@@ -23,6 +23,8 @@ from counterfault.responsibility.analysis import Explanation
 from counterfault.responsibility.case import Case, CaseError
 
 if TYPE_CHECKING:  # pragma: no cover
+    from typing import TypeAlias
+
     import pandas as pd
 
     from counterfault.abduction.counterfactual import LogExplanation
@@ -34,11 +36,11 @@ if TYPE_CHECKING:  # pragma: no cover
     from counterfault.sim.result import BatchResult
 
     #: what every entry point takes as its scenario
-    ScenarioLike = Case | Scenario | str | os.PathLike[str]
+    ScenarioLike: TypeAlias = Case | Scenario | str | os.PathLike[str]
     #: what every entry point takes as a measured log
-    LogLike = Log | pd.DataFrame | str | os.PathLike[str]
+    LogLike: TypeAlias = Log | pd.DataFrame | str | os.PathLike[str]
     #: removal sets: a mode, or fault sets (a set given as one fault id or a sequence of ids)
-    Removals = (
+    Removals: TypeAlias = (
         Literal["each_active", "each_candidate", "all_subsets"] | Sequence[str | Sequence[str]]
     )
 
@@ -196,9 +198,11 @@ def _checked_log(log: Any, case: Case, columns: Any = None, what: str = "log") -
     from counterfault.abduction.log import Log
 
     if isinstance(log, (str, os.PathLike)):
+        from pathlib import Path
+
         from counterfault.io.log import read_log
 
-        log = read_log(log, case.plant, columns=columns)
+        log = read_log(Path(log), case.plant, columns=columns)
     elif _is_frame(log):
         log = _log_from_frame(log, case.plant, columns)
     elif not isinstance(log, Log):
@@ -569,38 +573,28 @@ def simulate(
     if isinstance(source, Scenario) and duration is not None:
         source = source.replace(duration=_number("duration", duration))
         duration = None
+    removals: tuple[tuple[str, ...], ...] = ()
     if isinstance(source, Scenario) and worlds != "comparison":
         plant = source.build_plant()
         factual = source.factual_world(plant)
-        setup = dict(
-            controller=source.controller.build(),
-            exogenous=source.exogenous(),
-            options=source.options(),
-            sensors=source.sensors.build(),
-            nominal=source.nominal_parameters(plant),
-        )
+        controller: Any = source.controller.build()
+        exogenous, opts = source.exogenous(), source.options()
+        sensors, nominal = source.sensors.build(), source.nominal_parameters(plant)
         default_seed = source.seed
     else:
         case = case_of(source, duration=duration)
-        plant, factual = case.plant, case.factual
+        plant, factual, removals = case.plant, case.factual, case.removals
         opts = case.options
         if isinstance(source, Scenario):  # the [simulation] rate, not the analysis one
             opts = replace(opts, record_rate=source.simulation.record_rate)
-        setup = dict(
-            controller=case.controller,
-            exogenous=case.exogenous,
-            options=opts,
-            sensors=case.sensors,
-            nominal=case.nominal,
-        )
+        controller, exogenous, sensors = case.controller, case.exogenous, case.sensors
+        nominal = dict(case.nominal)
         default_seed = case.seed
-    opts = setup["options"]
     if record_rate != "scenario":
         rate = None if record_rate is None else _number("record_rate", record_rate)
         opts = replace(opts, record_rate=rate)
     if dt is not None:
         opts = replace(opts, dt=_number("dt", dt))
-    setup["options"] = opts
     if parameters is not None:
         factual = replace(
             factual, parameters=_merged(factual.parameters, parameters, plant, "parameters")
@@ -610,9 +604,17 @@ def simulate(
     if worlds == "comparison":
         from counterfault.responsibility.worlds import counterfactual_worlds
 
-        ws = counterfactual_worlds(factual, case.removals)
+        ws = counterfactual_worlds(factual, removals)
     return run(
-        plant, ws, seeds=(default_seed if seed is None else seed,), progress=progress, **setup
+        plant,
+        ws,
+        controller=controller,
+        exogenous=exogenous,
+        options=opts,
+        sensors=sensors,
+        nominal=nominal,
+        seeds=(default_seed if seed is None else seed,),
+        progress=progress,
     )
 
 

@@ -1132,7 +1132,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
     return sc
 
 
-def load_scenario(path: str | Path) -> Scenario:
+def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     """Read and validate a TOML scenario file, or a built-in scenario.
 
     Parameters

@@ -274,10 +274,12 @@ class BatchResult:
         import pandas as pd
 
         rows = self._recorded_rows(worlds)
+        records = self.records
+        assert records is not None  # _recorded_rows refuses a batch without records
         n = len(self.time)
         data: dict[str, Any] = {}
         for c, name in enumerate(self.channels):
-            data[name] = np.concatenate([self.records[w, c] for w in rows])
+            data[name] = np.concatenate([records[w, c] for w in rows])
         for name, v in self.shared.items():
             data[name] = np.tile(v, len(rows))
         index = pd.MultiIndex.from_arrays(
@@ -323,9 +325,11 @@ class BatchResult:
                 "to_xarray needs xarray: pip install 'counterfault[xarray]'"
             ) from None
         rows = self._recorded_rows(worlds)
+        records = self.records
+        assert records is not None  # _recorded_rows refuses a batch without records
         units = self.units
-        data = {
-            name: (("world", "t"), self.records[rows, c], {"units": units.get(name, "")})
+        data: dict[str, Any] = {
+            name: (("world", "t"), records[rows, c], {"units": units.get(name, "")})
             for c, name in enumerate(self.channels)
         }
         for name, v in self.shared.items():
