@@ -364,6 +364,35 @@ def test_explain_with_a_log_is_typed_as_a_log_explanation():
     ]
 
 
+def test_a_type_checker_sees_the_return_types_through_the_lazy_package(tmp_path):
+    """What an editor shows: ``cf.explain(...)`` is an Explanation, with ``log=`` a
+    LogExplanation (the overloads), ``cf.simulate`` a BatchResult, ``cf.attribute`` an
+    Attribution, ``cf.abduce`` an Estimate (through the package's lazy exports)."""
+    mypy = pytest.importorskip("mypy.api")
+    src = tmp_path / "uses.py"
+    src.write_text(
+        "import counterfault as cf\n"
+        "reveal_type(cf.explain('overheating'))\n"
+        "reveal_type(cf.explain('overheating', log='log.csv'))\n"
+        "reveal_type(cf.simulate('overheating'))\n"
+        "reveal_type(cf.attribute('overheating'))\n"
+        "reveal_type(cf.abduce('overheating', 'log.csv'))\n"
+        "cf.explain('overheating', log='log.csv', dt=1e-4)\n"
+    )
+    out, err, _ = mypy.run(
+        [str(src), "--follow-imports=silent", "--ignore-missing-imports", "--no-incremental"]
+    )
+    revealed = re.findall(r'Revealed type is "([\w.]+)"', out)
+    assert [r.rsplit(".", 1)[-1] for r in revealed] == [
+        "Explanation",
+        "LogExplanation",
+        "BatchResult",
+        "Attribution",
+        "Estimate",
+    ], out + err
+    assert re.search(r"uses.py:7: error: No overload variant", out), out  # dt with a log
+
+
 PUBLIC_FUNCTIONS = [
     cf.explain,
     cf.simulate,

@@ -11,7 +11,7 @@ Every entry point takes the scenario first, in any form (a built-in name, a scen
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
 
@@ -53,6 +53,39 @@ _API = {
     "OpenLoop": "counterfault.control.controller",
     "SensorConfig": "counterfault.sensors.measurement",
 }
+
+# ruff: noqa: F401  (the names below are re-exported through __getattr__ and __all__)
+if TYPE_CHECKING:  # what the lazy names are, for type checkers and editors
+    from counterfault.abduction.counterfactual import LogExplanation, explain_log
+    from counterfault.abduction.estimate import Estimate
+    from counterfault.abduction.log import Log
+    from counterfault.api import abduce, attribute, case_of, explain, simulate
+    from counterfault.attribution.analysis import Attribution
+    from counterfault.attribution.coalitions import AttributionSetup
+    from counterfault.control.controller import OpenLoop, PIController
+    from counterfault.io.plantfile import PlantFileError, load_plant, plant_from_data
+    from counterfault.io.scenario import (
+        Scenario,
+        ScenarioError,
+        build_case,
+        load_scenario,
+        parse_scenario,
+    )
+    from counterfault.plants import dc_motor
+    from counterfault.responsibility.analysis import Explanation
+    from counterfault.responsibility.case import Case, CaseError
+    from counterfault.scm.interventions import (
+        Fault,
+        ReplaceMechanism,
+        SetParameter,
+        SetVariable,
+        World,
+    )
+    from counterfault.scm.model import Plant
+    from counterfault.sensors.measurement import SensorConfig
+    from counterfault.sim.engine import Exogenous, SimOptions
+    from counterfault.sim.result import BatchResult
+    from counterfault.sim.stability import StabilityError
 
 __all__ = sorted(_API) + ["__version__"]
 
