@@ -84,6 +84,9 @@ class FaultEstimate:
         }
 
 
+_HINT = ".to_frame(), .hidden_frame(), .to_dict(), .plot()"
+
+
 @dataclass(frozen=True)
 class Estimate:
     """What a log says about the factual plant, with its uncertainty (data only)."""
@@ -120,7 +123,27 @@ class Estimate:
         return all(v <= self.adequacy_limit for v in self.fit.values())
 
     def inadequacy(self) -> str:
+        """Why no verdict is given: the channels the model does not explain.
+
+        Returns
+        -------
+        str
+            The refusal, naming each channel past ``adequacy_limit`` and its residual; for
+            an adequate estimate, a sentence saying so, with its worst residual.
+
+        Examples
+        --------
+        >>> est.inadequacy()   # doctest: +SKIP
+        'the fitted model explains the log: every normalised RMS residual is at most 3 (...)'
+        """
         bad = {k: v for k, v in self.fit.items() if v > self.adequacy_limit}
+        if not bad:
+            worst = max(self.fit, key=lambda k: self.fit[k], default=None)
+            shown = f" (worst: {worst} {self.fit[worst]:.3g})" if worst is not None else ""
+            return (
+                f"the fitted model explains the log: every normalised RMS residual is at most"
+                f" {self.adequacy_limit:g}{shown}"
+            )
         worst = ", ".join(f"{k}: {v:.3g}" for k, v in bad.items())
         return (
             f"the fitted model does not explain the log (normalised RMS residual {worst};"
@@ -130,7 +153,23 @@ class Estimate:
         )
 
     def values(self, x: np.ndarray | None = None) -> dict[str, float]:
-        """Effective values of every parameter (nominal where not fitted) and additive faults."""
+        """Effective values of every parameter (nominal where not fitted) and additive faults.
+
+        Parameters
+        ----------
+        x : numpy.ndarray, optional
+            A point in the fit's coordinates (default: the MAP).
+
+        Returns
+        -------
+        dict of str to float
+            Values [SI] by name.
+
+        Examples
+        --------
+        >>> est.values()["R0"]   # doctest: +SKIP
+        0.299
+        """
         x = self.x if x is None else x
         v = dict(self.nominal)
         for n, xi in zip(self.names, x, strict=True):
@@ -141,9 +180,29 @@ class Estimate:
     def world(
         self, name: str = "factual", rng: np.random.Generator | None = None, group: int = 0
     ) -> World:
-        """The estimated factual world: the MAP (``rng`` None: healthy values at their prior
-        centres) or one posterior sample (effective values from the Laplace posterior, healthy
-        values and the unfitted uncertain parameters from their priors)."""
+        """The estimated factual world: the MAP or one posterior sample.
+
+        Parameters
+        ----------
+        name : str, default "factual"
+            The world's name.
+        rng : numpy.random.Generator, optional
+            None: the MAP, healthy values at their prior centres; a generator: one posterior
+            sample (effective values from the Laplace posterior, healthy values and the
+            unfitted uncertain parameters from their priors).
+        group : int, default 0
+            The world's noise group.
+
+        Returns
+        -------
+        World
+            Parameters and fault magnitudes of the estimated plant.
+
+        Examples
+        --------
+        >>> est.world().faults[0].id   # doctest: +SKIP
+        'FEF4'
+        """
         if rng is None:
             v = self.values()
         else:
@@ -199,6 +258,19 @@ class Estimate:
         )
 
     def to_dict(self) -> dict[str, Any]:
+        """The estimate as ``estimate.json`` holds it.
+
+        Returns
+        -------
+        dict
+            ``parameters``, ``faults``, ``fit``, ``adequate``, ``adequacy_limit``,
+            ``bin_width_s``, ``notes``, ``fit_seconds``, ``nfev``.
+
+        Examples
+        --------
+        >>> est.to_dict()["adequate"]   # doctest: +SKIP
+        True
+        """
         return {
             "parameters": {k: p.to_dict() for k, p in self.parameters.items()},
             "faults": {k: f.to_dict() for k, f in self.faults.items()},
@@ -212,15 +284,144 @@ class Estimate:
             "method": self.method,
         }
 
+    def to_frame(self) -> Any:
+        """The estimated parameters and candidate faults, one row each.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Indexed by name; columns ``kind`` (parameter or fault), ``estimate`` (a fault: its
+            magnitude), ``sd``, ``determined_by``, and for faults ``effective``,
+            ``healthy``, ``active``; SI units of the plant (``frame.attrs["units"]``).
+
+        Examples
+        --------
+        >>> est.to_frame().loc["FMF1", "active"]   # doctest: +SKIP
+        True
+        """
+        import pandas as pd
+
+        rows = []
+        for n, p in self.parameters.items():
+            rows.append(
+                {"name": n, "kind": "parameter", "estimate": p.estimate, "sd": p.sd}
+                | {"determined_by": p.determined_by}
+            )
+        for n, f in self.faults.items():
+            rows.append(
+                {"name": n, "kind": "fault", "estimate": f.magnitude, "sd": f.sd}
+                | {"determined_by": f.determined_by, "effective": f.effective}
+                | {"healthy": f.healthy, "active": f.active}
+            )
+        df = pd.DataFrame(rows).set_index("name")
+        units = {n: self.plant.parameter(n).unit for n in self.parameters}
+        units |= {n: self.plant.fault(n).unit for n in self.faults}
+        df.attrs["units"] = units
+        return df
+
+    def plot(self, truth: Any = None, *, ax: Any = None, path: Any = None) -> Any:
+        """Measured vs model bin means per channel with their residuals, and the hidden T_w
+        estimate with its 95 % band.
+
+        Parameters
+        ----------
+        truth : (array, array), optional
+            (t [s], true T_w [degC]) to draw beside the estimate (a simulated log).
+        ax : sequence of matplotlib Axes, optional
+            ``2 * (channels + 1)`` Axes, row by row (default: a new figure).
+        path : str or os.PathLike, optional
+            Also save the figure there.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The figure (built without pyplot: the session's backend is unchanged).
+
+        Raises
+        ------
+        ValueError
+            ``ax`` holds the wrong number of Axes.
+
+        Examples
+        --------
+        >>> fig = est.plot()   # doctest: +SKIP
+        """
+        from counterfault.display.plots import fit_plot, saved
+
+        return saved(fit_plot(self, truth, ax=ax), path, dpi=100)
+
+    def _tables(self) -> list[Any]:
+        from counterfault.display.text import Table, fmt_number
+
+        rows = [
+            [n, "parameter", fmt_number(p.estimate), fmt_number(p.sd), p.determined_by, ""]
+            for n, p in self.parameters.items()
+        ]
+        rows += [
+            [n, "fault", fmt_number(f.magnitude), fmt_number(f.sd), f.determined_by]
+            + ["active" if f.active else "INACTIVE"]
+            for n, f in self.faults.items()
+        ]
+        fit = ", ".join(f"{k} {v:.3g}" for k, v in self.fit.items())
+        notes = [f"fit (normalised RMS residual per channel): {fit}", self.inadequacy()]
+        notes += list(self.notes)
+        head = ["name", "kind", "estimate", "sd", "determined by", "state"]
+        return [Table(head, rows, None, notes)]
+
+    def _header(self) -> str:
+        ok = "adequate" if self.adequate else "NOT ADEQUATE"
+        return (
+            f"Estimate of {self.plant.name} from a log: {len(self.parameters)} parameters,"
+            f" {len(self.faults)} candidate faults, {ok} ({self.nfev} evaluations,"
+            f" {self.seconds:.2f} s)"
+        )
+
+    def __repr__(self) -> str:
+        from counterfault.display.text import short_text
+
+        return short_text(self._header(), self._tables(), _HINT)
+
+    def _repr_html_(self) -> str:
+        from counterfault.display.text import html_block
+
+        return html_block(self._header(), self._tables(), _HINT)
+
     def hidden_unit(self, name: str) -> str:
-        """The unit of hidden state ``name`` as the frames show it (kelvin as degC)."""
+        """The unit of hidden state ``name`` as the frames show it.
+
+        Parameters
+        ----------
+        name : str
+            A hidden state.
+
+        Returns
+        -------
+        str
+            The plant's unit of the state; ``"C"`` for a temperature (shown in degC).
+
+        Examples
+        --------
+        >>> est.hidden_unit("T_w")   # doctest: +SKIP
+        'C'
+        """
         unit = {s.name: s.unit for s in self.plant.states}.get(name, "")
         return "C" if unit == "K" else unit
 
     def hidden_frame(self):
-        """The hidden states' bin means with their 95 % band (pandas): a temperature in
-        degrees Celsius (columns ``<name>_C``, ``_lo_C``, ``_hi_C``), anything else in the
-        plant's unit (``<name>``, ``<name>_lo``, ``<name>_hi``; the units in ``attrs``)."""
+        """The hidden states over time, with their 95 % band.
+
+        Returns
+        -------
+        pandas.DataFrame
+            ``t_s`` (bin start [s]) and per hidden state its bin means with the band: a
+            temperature in degrees Celsius (``T_w_C``, ``T_w_lo_C``, ``T_w_hi_C``), anything
+            else in the plant's unit (``h1``, ``h1_lo``, ``h1_hi``); units in ``attrs``.
+
+        Examples
+        --------
+        >>> est.hidden_frame().columns[0]   # doctest: +SKIP
+        't_s'
+        """
         import pandas as pd
 
         data: dict[str, Any] = {"t_s": self.hidden_t}
