@@ -163,7 +163,7 @@ def simulate(
             res = run(
                 plant,
                 [world],
-                controller=sc.controller.build(),
+                controller=sc.controller.build(plant),
                 exogenous=sc.exogenous(),
                 options=opts,
                 sensors=sc.sensors.build(),
@@ -234,7 +234,8 @@ def graph(
         str, typer.Option("--plant", help="built-in plant name or plant file (TOML)")
     ] = "dc_motor",
 ) -> None:
-    """Write the causal graph derived from the plant's mechanisms (DOT and PNG)."""
+    """Write the causal graph derived from the plant's mechanisms, with its loops (signal ->
+    sensor -> controller -> actuator), as DOT and PNG."""
     from counterfault.io.plantfile import load_plant
     from counterfault.report.figures import graph_figure, to_dot
 
@@ -246,7 +247,7 @@ def graph(
             raise ValueError(
                 f"--cut: {bad} are not variables; variables: {list(plant.variable_names)}"
             )
-        g = plant.graph(cut=tuple(cut or ()), include_parameters=parameters)
+        g = plant.graph(cut=tuple(cut or ()), include_parameters=parameters, include_loops=True)
     with _user_errors():
         out_file.parent.mkdir(parents=True, exist_ok=True)
         out_file.write_text(to_dot(g))

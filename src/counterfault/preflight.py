@@ -28,7 +28,7 @@ def check_scenario(scenario: Scenario) -> dict[str, int]:
     sc = scenario
     plant = sc.build_plant()
     common = dict(
-        controller=sc.controller.build(),
+        controller=sc.controller.build(plant),
         exogenous=sc.exogenous(),
         sensors=sc.sensors.build(),
         seeds=(sc.seed,),

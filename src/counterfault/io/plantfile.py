@@ -232,8 +232,8 @@ def _check_names(f: PlantF) -> list[str]:
         if fd.mechanism not in variables:
             bad.append(f"faults.{n}.mechanism: {fd.mechanism!r} is not a state or algebraic")
     for n, s in f.sensors.items():
-        if s.signal not in set(f.states) | inputs:
-            bad.append(f"sensors.{n}.signal: {s.signal!r} is not a state or input")
+        if s.signal not in set(f.states) | inputs | set(f.algebraics):
+            bad.append(f"sensors.{n}.signal: {s.signal!r} is not a state, input or algebraic")
     for i, p in enumerate(f.uncertain):
         if p not in params:
             bad.append(f"uncertain[{i}]: {p!r} is not a parameter")

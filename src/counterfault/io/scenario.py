@@ -31,7 +31,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 from counterfault.control import profiles as pr
-from counterfault.control.controller import OpenLoop, PIController
+from counterfault.control.controller import Controller, OpenLoop, PIController
 from counterfault.responsibility.case import Case, CaseError
 from counterfault.responsibility.criteria import resolve_criteria
 from counterfault.responsibility.worlds import removal_sets
@@ -230,6 +230,47 @@ SumP.model_rebuild()
 
 
 # -- the rest ---------------------------------------------------------------------------------
+#: the fields of [controller] a loop's own table may override (all but ``loops``)
+LOOP_CONTROLLER_FIELDS = (
+    "kind",
+    "kp",
+    "ki",
+    "u_max",
+    "u_min",
+    "inertia_feedforward",
+    "velocity_feedforward",
+    "command",
+    "u0",
+    "integrator0",
+)
+
+
+class LoopControllerSpec(_Model):
+    """One loop's own controller, ``[controller.loops.<actuator>]``: any field of
+    ``[controller]``; a field not given here is the one of ``[controller]``."""
+
+    kind: Literal["pi", "open_loop"] | None = None
+    kp: Annotated[float, Field(gt=0)] | None = Field(
+        None, description="proportional gain [actuator unit / sensor unit]"
+    )
+    ki: Annotated[float, Field(ge=0)] | None = Field(
+        None, description="integral gain [actuator unit / (sensor unit s)]"
+    )
+    u_max: Annotated[float, Field(gt=0)] | None = Field(None, description="actuator upper limit")
+    u_min: float | None = Field(None, description="actuator lower limit")
+    inertia_feedforward: bool | None = None
+    velocity_feedforward: bool | None = None
+    command: ProfileSpec | None = Field(
+        None, description="open-loop command profile of this actuator [actuator unit]"
+    )
+    u0: float | None = Field(
+        None, description="initial actuator value [actuator unit]; a PI loop starts bumpless"
+    )
+    integrator0: float | None = Field(
+        None, description="initial integrator [actuator unit] (instead of u0)"
+    )
+
+
 class ControllerSpec(_Model):
     kind: Literal["pi", "open_loop"] = "pi"
     kp: float = Field(6.0, gt=0, description="proportional gain [V/rad]")
@@ -240,28 +281,93 @@ class ControllerSpec(_Model):
     )
     inertia_feedforward: bool = True
     velocity_feedforward: bool = False
-    voltage: ProfileSpec | None = Field(None, description="open-loop voltage profile [V]")
+    voltage: ProfileSpec | None = Field(
+        None, description="open-loop command profile [V] (the motor's name for 'command')"
+    )
+    command: ProfileSpec | None = Field(
+        None, description="open-loop command profile of every actuator [actuator unit]"
+    )
+    u0: float | None = Field(
+        None, description="initial actuator value [actuator unit]; a PI loop starts bumpless"
+    )
+    integrator0: float | None = Field(
+        None, description="initial integrator [actuator unit] (instead of u0; default 0)"
+    )
+    loops: dict[str, LoopControllerSpec] = Field(
+        default_factory=dict,
+        description="each loop's own controller, by its actuator (fields not given there are"
+        " those of [controller])",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> ControllerSpec:
-        if self.kind == "open_loop" and self.voltage is None:
-            raise ValueError("an open_loop controller needs a 'voltage' profile")
-        if self.kind == "pi" and self.voltage is not None:
-            raise ValueError("'voltage' is only for kind = 'open_loop'")
+        if self.voltage is not None and self.command is not None:
+            raise ValueError("give 'command' or its motor name 'voltage', not both")
+        given = self.command if self.command is not None else self.voltage
+        if self.kind == "open_loop" and given is None and not self.loops:
+            raise ValueError("an open_loop controller needs a 'command' (or 'voltage') profile")
+        if self.kind == "pi" and given is not None:
+            raise ValueError("'command' / 'voltage' is only for kind = 'open_loop'")
         return self
 
-    def build(self) -> PIController | OpenLoop:
-        if self.kind == "open_loop":
-            assert self.voltage is not None
-            return OpenLoop(self.voltage.build(), self.u_max, self.u_min)
-        return PIController(
-            self.kp,
-            self.ki,
-            self.u_max,
-            self.inertia_feedforward,
-            self.velocity_feedforward,
-            self.u_min,
-        )
+    def _merged(self, actuator: str) -> dict[str, Any]:
+        """The fields of ``actuator``'s loop: its own table over [controller]."""
+        out = {k: getattr(self, k) for k in LOOP_CONTROLLER_FIELDS}
+        if out["command"] is None:
+            out["command"] = self.voltage
+        own = self.loops.get(actuator)
+        if own is not None:
+            out.update({k: getattr(own, k) for k in own.model_fields_set})
+        return out
+
+    def build(self, plant: Plant | None = None) -> Controller | tuple[Controller, ...]:
+        """The controller of every loop (one object, as written without ``loops``), or with
+        per-loop tables one controller per loop of ``plant``, in its loop order."""
+        if not self.loops:
+            return self._one(self._merged(""), "controller")
+        if plant is None:
+            raise ScenarioError("controller.loops: per-loop controllers need the plant")
+        bad = [a for a in self.loops if a not in plant.actuators]
+        if bad:
+            raise ScenarioError(
+                f"controller.loops: {bad} are not actuators of {plant.name}; its loops'"
+                f" actuators: {list(plant.actuators)}"
+            )
+        return tuple(self._one(self._merged(a), f"controller.loops.{a}") for a in plant.actuators)
+
+    def u_max_of(self, plant: Plant) -> dict[str, float]:
+        """Each actuator's upper limit [actuator unit]."""
+        return {a: float(self._merged(a)["u_max"]) for a in plant.actuators}
+
+    @staticmethod
+    def _one(f: dict[str, Any], where: str) -> Controller:
+        try:
+            if f["kind"] == "open_loop":
+                if f["command"] is None:
+                    raise ValueError(
+                        "an open_loop loop needs a 'command' profile (in its table or in"
+                        " [controller])"
+                    )
+                if f["integrator0"] is not None:
+                    raise ValueError("an open_loop loop has no integrator (integrator0)")
+                return OpenLoop(f["command"].build(), f["u_max"], f["u_min"], f["u0"])
+            if f["command"] is not None:
+                raise ValueError("'command' is only for kind = 'open_loop'")
+            return PIController(
+                f["kp"],
+                f["ki"],
+                f["u_max"],
+                f["inertia_feedforward"],
+                f["velocity_feedforward"],
+                f["u_min"],
+                f["u0"],
+                f["integrator0"],
+            )
+        except ValueError as exc:
+            msg = str(exc)
+            if msg.startswith("controller."):  # the component's own field name
+                raise ScenarioError(f"{where}.{msg.removeprefix('controller.')}") from None
+            raise ScenarioError(f"{where}: {msg.removeprefix('controller: ')}") from None
 
 
 class SensorsSpec(_Model):
@@ -633,7 +739,11 @@ def score_settings(scenario: Scenario, plant: Plant) -> Any:
         list(an.symptoms) if an.symptoms is not None else list(plant.symptoms.default)
     )
     try:
-        return plant.symptoms.settings(data, scenario.controller.u_max)
+        # every actuator's upper limit (a saturation event reads its own actuator's), and the
+        # first loop's as the symptom set's u_max
+        limits = scenario.controller.u_max_of(plant)
+        data["actuator_limits"] = limits
+        return plant.symptoms.settings(data, limits[plant.actuator])
     except ValueError as exc:
         raise ScenarioError(f"analysis.{exc}") from None
 
@@ -680,7 +790,7 @@ def build_case(scenario: Scenario, plant: Plant | None = None) -> Case:
             plant=plant,
             factual=factual,
             removals=sets,
-            controller=scenario.controller.build(),
+            controller=scenario.controller.build(plant),
             exogenous=scenario.exogenous(),
             sensors=scenario.sensors.build(),
             options=scenario.options(an.record_rate),
@@ -752,6 +862,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
         plant = sc.build_plant()
         sc.factual_world(plant)
         sc.exogenous().profiles(plant)  # every input has a valid profile
+        sc.controller.build(plant)  # every loop's controller
         if sc.analysis is not None:
             build_case(sc, plant)  # removal sets and criteria, checked by the domain
         elif sc.robustness is not None and sc.robustness.criteria is not None:

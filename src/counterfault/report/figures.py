@@ -116,8 +116,11 @@ def graph_figure(g, path: Path) -> Path:
     for n in nx.topological_sort(alg):
         depth[n] = 1 + max((depth[p] for p in alg.predecessors(n)), default=0)
     last = max(depth.values(), default=0) + 1
+    # the loops after the states: sensors, then controllers (whose edges run back to the
+    # actuators on the left)
+    after = {"state": last, "sensor": last + 1, "controller": last + 2}
     for n in g:
-        g.nodes[n]["layer"] = depth.get(n, last if kind[n] == "state" else 0)
+        g.nodes[n]["layer"] = depth.get(n, after.get(kind[n], 0))
     pos = nx.multipartite_layout(g, subset_key="layer", align="vertical")
     colors = {
         "fault": "#e06666",
@@ -125,6 +128,8 @@ def graph_figure(g, path: Path) -> Path:
         "parameter": "#cccccc",
         "algebraic": "#ffd966",
         "state": "#6fa8dc",
+        "sensor": "#b4a7d6",
+        "controller": "#f6b26b",
     }
     fig, ax = plt.subplots(figsize=(14, 8))
     nx.draw_networkx(
@@ -155,6 +160,8 @@ def to_dot(g) -> str:
         "input": "diamond",
         "fault": "octagon",
         "parameter": "plaintext",
+        "sensor": "invhouse",
+        "controller": "doublecircle",
     }
     lines = [f'digraph "{g.graph.get("name", "plant")}" {{', "  rankdir=LR;"]
     for n, d in g.nodes(data=True):

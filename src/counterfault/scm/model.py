@@ -108,7 +108,11 @@ class FaultDef:
 
 @dataclass(frozen=True)
 class Sensor:
-    """A measured channel y = h(x) + noise, sampled at ``rate`` [Hz] from a state or input."""
+    """A measured channel y = signal + noise, sampled at ``rate`` [Hz] from a state, an input
+    or an algebraic variable (a transmitter ``y = kc h + bias`` is an algebraic the sensor
+    reads: no invented lag state).  A sensor of an input, or of an algebraic that reads an
+    actuator, is sampled after the controller's tick (it sees the new command); the others
+    before it."""
 
     name: str
     signal: str
@@ -276,9 +280,12 @@ class Plant:
         bad = [g for g in self.gates if g not in self.algebraic_names]
         if bad:
             raise PlantError(f"gates: {bad} are not algebraic variables")
+        signals = set(self.state_names) | set(self.input_names) | set(self.algebraic_names)
         for s in self.sensors:
-            if s.signal not in self.state_names and s.signal not in self.input_names:
-                raise PlantError(f"sensor {s.name!r} reads {s.signal!r}: not a state or input")
+            if s.signal not in signals:
+                raise PlantError(
+                    f"sensor {s.name!r} reads {s.signal!r}: not a state, input or algebraic"
+                )
         self.algebraic_order()  # raises on algebraic cycles
 
     # -- roles -----------------------------------------------------------------------------
@@ -404,13 +411,17 @@ class Plant:
         replaced: Mapping[str, Expression] | None = None,
         include_parameters: bool = False,
         include_faults: bool = True,
+        include_loops: bool = False,
     ) -> nx.DiGraph:
         """The summary causal graph derived from the mechanisms.
 
         An edge ``a -> b`` means ``a`` is read by the mechanism of ``b`` (for a state, its
         derivative: the edge stands for ``a_t -> b_{t+dt}``).  ``cut`` lists variables under a
         constant intervention ``do(X := c)``: their incoming edges are removed.  Node attribute
-        ``kind`` is one of ``state``, ``algebraic``, ``input``, ``fault``, ``parameter``.
+        ``kind`` is one of ``state``, ``algebraic``, ``input``, ``fault``, ``parameter``;
+        with ``include_loops`` the loops are drawn too: each sensor (``kind`` ``sensor``) reads
+        its signal, each loop's controller (``kind`` ``controller``, named ``C:<actuator>``)
+        reads its sensor and drives its actuator (signal -> sensor -> controller -> actuator).
         """
         import networkx as nx
 
@@ -437,4 +448,25 @@ class Plant:
                 if parent == target or parent not in g:
                     continue
                 g.add_edge(parent, target)
+        if include_loops:
+            for sn in self.sensors:
+                g.add_node(
+                    sn.name if sn.name not in g else f"{sn.name} (sensor)",
+                    kind="sensor",
+                    unit=sn.unit,
+                    doc=f"sensor of {sn.signal}, {sn.rate:g} Hz",
+                )
+            node = {
+                sn.name: sn.name if g.nodes[sn.name]["kind"] == "sensor" else f"{sn.name} (sensor)"
+                for sn in self.sensors
+            }
+            for sn in self.sensors:
+                g.add_edge(sn.signal, node[sn.name])
+            for lp in self.loops:
+                c = f"C:{lp.actuator}"
+                g.add_node(
+                    c, kind="controller", unit="", doc=f"controller {lp.sensor} -> {lp.actuator}"
+                )
+                g.add_edge(node[lp.sensor], c)
+                g.add_edge(c, lp.actuator)
         return g

@@ -41,7 +41,7 @@ from counterfault.sim.fold import fold_lines
 from counterfault.sim.mathfn import COMPILED, REFERENCE, host_has_avx512
 from counterfault.sim.saturation import SATURABLE, saturate_lines
 
-KERNEL_FORMAT = 14  # bump when the generated layout changes (mathfn changes are hashed in)
+KERNEL_FORMAT = 15  # bump when the generated layout changes (mathfn changes are hashed in)
 
 #: Expression functions of the one-world chunk function: the same bits, with early returns.
 SCALAR = {**COMPILED, "exp": "fexp_b", "tanh": "ftanh_b"}
@@ -259,6 +259,93 @@ class _Plan:
         const |= {a for a in self.order if a not in dep}
         self.reciprocals = {n: f"inv_{n}" for n in const}
         self.used: set[str] = set()
+
+    def _closure(self, var: str) -> list[str]:
+        """``var`` and the algebraics it reads (through any version of their mechanisms),
+        in evaluation order."""
+        alg = set(self.order)
+        need: set[str] = set()
+        todo = [var]
+        while todo:
+            a = todo.pop()
+            if a in need:
+                continue
+            need.add(a)
+            reads = set(self.mech[a].names) | (
+                set(self.rep[a][1].names) if a in self.rep else set()
+            )
+            todo += [n for n in reads if n in alg]
+        return [a for a in self.order if a in need]
+
+    def reads_actuator(self, signal: str) -> bool:
+        """Whether a sensor of ``signal`` sees the controller's command of this tick: an
+        actuator input, or an algebraic that reads one."""
+        p = self.spec.plant
+        if signal in p.actuators:
+            return True
+        if signal not in p.algebraic_names:
+            return False
+        act = set(p.actuators)
+        for a in self._closure(signal):
+            reads = set(self.mech[a].names) | (
+                set(self.rep[a][1].names) if a in self.rep else set()
+            )
+            if reads & act:
+                return True
+        return False
+
+    def sensed_algebraic(
+        self,
+        var: str,
+        sidx: dict[str, int],
+        pidx: dict[str, int],
+        loop_of: dict[str, int],
+    ) -> list[str]:
+        """Lines (inside a loop over worlds ``w``) that compute algebraic ``var`` as
+        ``y_a_<var>`` from the state at the sampling instant: the parameters, faults, inputs,
+        slots and replacements of the step, the algebraics it reads, its mechanism (names
+        prefixed ``y_``, so nothing of the RK4 body is touched; plain divisions)."""
+        p = self.spec.plant
+        chain = self._closure(var)
+        reads: set[str] = set()
+        for a in chain:
+            reads |= set(self.mech[a].names)
+            if a in self.rep:
+                reads |= set(self.rep[a][1].names)
+        names: dict[str, str] = {n: f"y_{n}" for n in reads}
+        names.update({a: f"y_a_{a}" for a in chain})
+        fidx = {f: i for i, f in enumerate(p.fault_ids)}
+        lines: list[str] = []
+        for n in p.parameter_names:
+            if n in reads:
+                lines.append(f"y_{n} = P[{pidx[n]}, w]")
+        for f in p.fault_ids:
+            if f in reads:
+                lines.append(f"y_{f} = FE[{fidx[f]}, w]")
+        for n in p.input_names:
+            if n in reads:
+                lines.append(f"y_{n} = " + (f"U[{loop_of[n]}, w]" if n in loop_of else f"e_{n}"))
+        for n in p.state_names:
+            if n in reads:
+                lines.append(f"y_{n} = X[{sidx[n]}, w]")  # state slots already applied
+        for j, sl in enumerate(self.spec.slots):
+            if sl.target in reads or sl.target in chain:
+                lines.append(f"y_o{j} = t >= OT0[{j}, w] and t < OT1[{j}, w]")
+                if sl.kind in ("parameter", "input"):
+                    lines.append(f"y_{sl.target} = OV[{j}, w] if y_o{j} else y_{sl.target}")
+        for a in chain:
+            code = self.mech[a].rename(names, COMPILED, fma="fma")
+            if a in self.rep:
+                i, new = self.rep[a]
+                k = len(self.spec.slots) + i
+                lines.append(f"y_r{i} = t >= OT0[{k}, w] and t < OT1[{k}, w]")
+                alt = new.rename(names, COMPILED, fma="fma")
+                code = f"({alt}) if y_r{i} else ({code})"
+            lines.append(f"y_a_{a} = {code}")
+            if a in self.slot:
+                j = self.slot[a]
+                lines.append(f"y_a_{a} = OV[{j}, w] if y_o{j} else y_a_{a}")
+        return lines
 
     def names(self, stage: str) -> dict[str, str]:
         p = self.spec.plant
@@ -514,10 +601,14 @@ def generate_source(spec: KernelSpec) -> str:
 
         def sensor_block(si: int) -> None:
             s_ = sensors[si]
+            pre_w: list[str] = []  # per world, before the sample: an algebraic's value
             if s_.signal in sidx:
                 v = f"X[{sidx[s_.signal]}, w]"
             elif s_.signal in loop_of:
                 v = f"U[{loop_of[s_.signal]}, w]"
+            elif s_.signal in p.algebraic_names:
+                pre_w = plan.sensed_algebraic(s_.signal, sidx, pidx, loop_of)
+                v = f"y_a_{s_.signal}"
             else:
                 v = f"e_{s_.signal}"
             # The noise sample of world w is that of its group, NZ[grp[w], ...]: a gather,
@@ -547,10 +638,14 @@ def generate_source(spec: KernelSpec) -> str:
                 # the quantiser's switch is the same for every world: tested outside the loops
                 add(f"{c}if q > 0.0:")
                 add(f"{c}{IND}for w in range(uwa, uwb):")
+                for line in pre_w:
+                    add(f"{c}{IND * 2}{line}")
                 add(f"{c}{IND * 2}v = qo + q * math.floor(({v} - qo) / q)")
                 add(f"{c}{IND * 2}Y[{si}, w] = v + {noise}")
                 add(f"{c}else:")
                 add(f"{c}{IND}for w in range(uwa, uwb):")
+                for line in pre_w:
+                    add(f"{c}{IND * 2}{line}")
                 add(f"{c}{IND * 2}Y[{si}, w] = {v} + {noise}")
 
         # do(x := c) on a state acts before anything reads the state in this step
@@ -562,10 +657,12 @@ def generate_source(spec: KernelSpec) -> str:
                 add(f"{bb}if t >= OT0[{j}, w] and t < OT1[{j}, w]:")
                 add(f"{bb}{IND}X[{r}, w] = OV[{j}, w]")
 
-        # state sensors, then the controller, then input sensors (which see the new command)
-        for si, s_ in enumerate(sensors):
-            if s_.signal in sidx:
-                sensor_block(si)
+        # sensors of states (and of algebraics that read no actuator), then the controller,
+        # then the sensors of inputs and of algebraics that read an actuator (they see the new
+        # command, as the step does)
+        early = [si for si, s_ in enumerate(sensors) if not plan.reads_actuator(s_.signal)]
+        for si in early:
+            sensor_block(si)
         # the controllers, one per loop: the law is a named compiled function (control.laws)
         # fed from the loop's row of the gain table CP (LoopGains.FIELDS)
         g = {f: LoopGains.index(f) for f in LoopGains.FIELDS}
@@ -584,6 +681,15 @@ def generate_source(spec: KernelSpec) -> str:
             add(f"{b}{IND * 2}r = REF[{li}, 0, jc]")
             add(f"{b}{IND * 2}r_vel = REF[{li}, 1, jc]")
             add(f"{b}{IND * 2}r_acc = REF[{li}, 2, jc]")
+            # a bumpless start (the run's first tick; CP holds the flag for the first block
+            # only): the integrator that makes this tick's command the loop's u0
+            add(f"{b}{IND * 2}if kk == 0 and {row}{g['bumpless']}] > 0.5:")
+            add(f"{b}{IND * 3}u_0 = {row}{g['u0']}]")
+            add(f"{b}{IND * 3}for w in range(uwa, uwb):")
+            add(
+                f"{bb}{IND * 2}CI[{li}, w] = u_0 - (kp * (r - Y[{si_}, w]) + k_acc * r_acc"
+                " + k_vel * r_vel)"
+            )
             add(f"{b}{IND * 2}for w in range(uwa, uwb):")
             add(
                 f"{bb}{IND}U[{li}, w], CI[{li}, w] = pi_step(r - Y[{si_}, w], CI[{li}, w],"
@@ -592,8 +698,8 @@ def generate_source(spec: KernelSpec) -> str:
             add(f"{b}{IND}else:")
             add(f"{b}{IND * 2}for w in range(uwa, uwb):")
             add(f"{bb}{IND}U[{li}, w] = open_loop_step(OL[{li}, jc], umin, umax)")
-        for si, s_ in enumerate(sensors):
-            if s_.signal not in sidx:
+        for si in range(ns):
+            if si not in early:
                 sensor_block(si)
 
         # streamed reductions, grouped by sampling event

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from counterfault.control.controller import Controller, OpenLoop, PIController
+from counterfault.control.controller import Controller, LoopGains, OpenLoop, PIController
 from counterfault.control.profiles import Constant, Profile
 from counterfault.scm.interventions import ReplaceMechanism, SetParameter, SetVariable, World
 from counterfault.scm.model import Plant
@@ -182,8 +182,12 @@ def build_batch(
     options: SimOptions,
     reductions: Sequence[Reduction] = (),
     symptom_params: Sequence[str] = (),
+    actuator0: Mapping[str, float] | None = None,
 ) -> Batch:
-    """Validate the worlds, derive the kernel structure and fill the per-world arrays."""
+    """Validate the worlds, derive the kernel structure and fill the per-world arrays.
+
+    ``actuator0`` maps an actuator to its value at t0 (the controller's initial command,
+    default 0): the plant's initial-state rules and the dt check read it."""
     if not worlds:
         raise ValueError("no worlds to simulate")
     names = [w.name for w in worlds]
@@ -239,7 +243,7 @@ def build_batch(
     grp = np.array([w.group for w in worlds], dtype=np.int64)
     t0 = options.t0
     u0 = {name: float(prof(t0)) for name, prof in exo.profiles(plant).items()}
-    u0.update({a: 0.0 for a in plant.actuators})
+    u0.update({a: float((actuator0 or {}).get(a, 0.0)) for a in plant.actuators})
     rhs = reference_rhs(spec)
     fidx = {f: i for i, f in enumerate(plant.fault_ids)}
     stiffest: list[float] = []
@@ -422,6 +426,11 @@ def _controllers(
     return ctrls
 
 
+def _initial_commands(plant: Plant, ctrls: Sequence[Controller]) -> dict[str, float]:
+    """Each actuator's value at t0 (its controller's ``u0``, default 0)."""
+    return {a: c.initial_command for a, c in zip(plant.actuators, ctrls, strict=True)}
+
+
 def _controller_state(plant: Plant, CI: np.ndarray, U: np.ndarray, n: int) -> dict[str, np.ndarray]:
     """The first loop's integrator and command, and every loop's by actuator name."""
     out = {"integrator": CI[0, :n].copy(), "command": U[0, :n].copy()}
@@ -459,7 +468,9 @@ def simulate(
     exo = exogenous if exogenous is not None else Exogenous()
     sensors = sensors if sensors is not None else SensorConfig()
     sp = dict(symptom_params or {})
-    batch = build_batch(plant, worlds, exo, options, reductions, list(sp))
+    batch = build_batch(
+        plant, worlds, exo, options, reductions, list(sp), _initial_commands(plant, ctrls)
+    )
     W_real = len(worlds)
     n_recw = W_real if record_worlds is None else record_worlds
     if (
@@ -524,8 +535,13 @@ def simulate(
     REC = np.zeros((n_recw, len(channels), n_rec)) if rec_div else np.zeros((1, len(channels), 1))
     nl = len(plant.loops)
     Y = _line_aligned(np.zeros((len(sens), W)))
-    U = _line_aligned(np.zeros((nl, W)))
-    CI = _line_aligned(np.zeros((nl, W)))
+    # each loop starts at its initial command and integrator (0 unless the controller says
+    # otherwise); a bumpless start sets the integrator at the first control tick (CP_first)
+    U = _line_aligned(np.repeat([[c.initial_command] for c in ctrls], W, axis=1))
+    CI = _line_aligned(np.repeat([[c.initial_integrator] for c in ctrls], W, axis=1))
+    CP_first = CP
+    CP = CP_first.copy()
+    CP[:, LoopGains.index("bumpless")] = 0.0
     batch.X = _line_aligned(batch.X)
     acc = _line_aligned(acc)
     nz_len = block // min(divs)
@@ -546,7 +562,7 @@ def simulate(
 
     in_turn = len(edges) == 2 or numba.get_num_threads() == 1
     spans = [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
-    ols = [c.voltage if isinstance(c, OpenLoop) else None for c in ctrls]
+    ols = [c.command if isinstance(c, OpenLoop) else None for c in ctrls]
 
     def inputs(done: int) -> tuple[np.ndarray, ...]:
         """The exogenous inputs of the block starting ``done`` steps in: they depend on time
@@ -574,7 +590,7 @@ def simulate(
     _check_distinct(
         (batch.X, Y, U, CI, acc, REC),
         (batch.P, batch.FM, batch.FT0, batch.FT1, batch.OV, batch.OT0, batch.OT1, batch.grp)
-        + (SENS, SP, CP, DIV),
+        + (SENS, SP, CP, CP_first, DIV),
     )
     ahead = ThreadPoolExecutor(1, "counterfault-inputs") if n_total > block else None
     pending = ahead.submit(inputs, 0) if ahead is not None else None
@@ -597,7 +613,7 @@ def simulate(
             else:
                 EXO, REF, OL, NZ = inputs(done)
             check_inputs(exo_inputs, list(EXO[: len(exo_inputs)]), k0 * dt, dt)
-            check_inputs(["reference", "voltage"], [REF, OL], k0 * dt, ctrl_div * dt)
+            check_inputs(["reference", "command"], [REF, OL], k0 * dt, ctrl_div * dt)
             args = (
                 batch.X,
                 batch.P,
@@ -619,7 +635,7 @@ def simulate(
                 acc,
                 REC,
                 SP,
-                CP,
+                CP_first if done == 0 else CP,
                 DIV,
                 k0,
                 n,

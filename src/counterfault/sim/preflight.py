@@ -36,7 +36,7 @@ def check_run(
     plant: Plant,
     worlds: Sequence[World],
     *,
-    controller: Controller | None = None,
+    controller: Controller | Sequence[Controller] | None = None,
     exogenous: Exogenous | None = None,
     options: SimOptions,
     sensors: SensorConfig | None = None,
@@ -49,13 +49,22 @@ def check_run(
     before its first step; return the bytes its records would take.  Nothing is compiled or
     simulated."""
     from counterfault.sensors.measurement import NoiseStreams, SensorConfig
-    from counterfault.sim.engine import Exogenous, _controllers, _divisor, _layout, build_batch
+    from counterfault.sim.engine import (
+        Exogenous,
+        _controllers,
+        _divisor,
+        _initial_commands,
+        _layout,
+        build_batch,
+    )
 
     ctrls = _controllers(plant, controller)
     exo = exogenous if exogenous is not None else Exogenous()
     sensors = sensors if sensors is not None else SensorConfig()
     sp = dict(symptom_params or {})
-    batch = build_batch(plant, worlds, exo, options, reductions, list(sp))
+    batch = build_batch(
+        plant, worlds, exo, options, reductions, list(sp), _initial_commands(plant, ctrls)
+    )
     ngroups = int(batch.grp.max()) + 1
     if len(seeds) < ngroups:
         raise ValueError(f"{ngroups} noise groups need {ngroups} seeds, got {len(seeds)}")

@@ -59,14 +59,23 @@ class ThresholdEvent:
 
 @dataclass(frozen=True)
 class ThresholdSettings:
-    """Limits by name, the saturation level (``saturation_fraction * u_max``)."""
+    """Limits by name, the saturation level (``saturation_fraction * u_max``).
+
+    ``u_max`` is the first loop's upper limit; ``actuator_limits`` each actuator's (a
+    ``saturated`` event reads its own actuator's, ``u_max`` where one is not named).
+    """
 
     limits: Mapping[str, float]
     saturation_fraction: float = 0.98
     u_max: float = 1.0
+    actuator_limits: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "limits", MappingProxyType(dict(self.limits)))
+        object.__setattr__(self, "actuator_limits", MappingProxyType(dict(self.actuator_limits)))
+
+    def u_max_of(self, actuator: str) -> float:
+        return float(self.actuator_limits.get(actuator, self.u_max))
 
 
 @dataclass(frozen=True)
@@ -123,7 +132,7 @@ class ThresholdSymptoms:
                 raise ValueError(f"limits.{k}: must be finite, got {v!r}")
         limits = {e.name: float(given.get(e.name, e.limit)) for e in self.events_declared}
         frac = analysis.get("thresholds", {}).get("saturation_fraction", 0.98)
-        return ThresholdSettings(limits, frac, u_max)
+        return ThresholdSettings(limits, frac, u_max, dict(analysis.get("actuator_limits") or {}))
 
     def reductions(self) -> tuple[Reduction, ...]:
         out = [Reduction("n_ctrl", "sum", "1.0", "control")]
@@ -133,14 +142,16 @@ class ThresholdSymptoms:
             elif e.kind == "below":
                 r = Reduction(f"negpeak_{e.signal}", "max", f"-{e.signal}", "control")
             else:
-                mask = f"u_cmd_{e.signal} >= sat_level"
+                mask = f"u_cmd_{e.signal} >= sat_level_{e.signal}"
                 r = Reduction(f"n_sat_{e.signal}", "sum", "1.0", "control", mask)
             if r not in out:
                 out.append(r)
         return tuple(out)
 
     def symptom_params(self, st: ThresholdSettings) -> dict[str, float]:
-        return {"sat_level": st.saturation_fraction * st.u_max}
+        # one level per saturated actuator: its own upper limit
+        sat = sorted({e.signal for e in self.events_declared if e.kind == "saturated"})
+        return {f"sat_level_{a}": st.saturation_fraction * st.u_max_of(a) for a in sat}
 
     def scored_events(self, symptoms: Sequence[str]) -> tuple[str, ...]:
         return tuple(e.event for e in self.events_declared if e.symptom in symptoms)
