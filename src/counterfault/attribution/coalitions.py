@@ -54,7 +54,7 @@ class AttributionSetup:
     name: str
     plant: Plant
     factual: World
-    controller: Controller
+    controller: Controller | tuple[Controller, ...]
     exogenous: Exogenous
     options: SimOptions
     sensors: SensorConfig

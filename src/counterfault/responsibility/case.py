@@ -54,7 +54,7 @@ class Case:
     plant: Plant
     factual: World
     removals: tuple[tuple[str, ...], ...]
-    controller: Controller
+    controller: Controller | tuple[Controller, ...]
     exogenous: Exogenous
     sensors: SensorConfig
     options: SimOptions
