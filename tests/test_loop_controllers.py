@@ -193,6 +193,22 @@ def test_a_bumpless_start_holds_the_operating_point_and_a_cold_start_does_not():
     assert np.min(cold.channel("h1")) < x0["h1"] - 0.01
 
 
+def test_each_loop_has_its_own_anti_windup():
+    # pump 2 worn from t = 300 s saturates at 10 V: with clamping its integrator stays within
+    # the limits; without anti-windup it integrates the standing error and winds up
+    ctl = _scenario().controller.model_dump(exclude_unset=True)
+    ctl["loops"]["v2"]["anti_windup"] = "none"
+    clamped = _factual_run(_scenario(analysis=None), 900.0)
+    wound = _factual_run(_scenario(analysis=None, controller=ctl), 900.0)
+    assert clamped.controller_state["integrator:v2"][0] <= 10.0
+    assert wound.controller_state["integrator:v2"][0] > 12.0  # 15.1 V after 600 s
+    assert wound.channel("v2").max() == 10.0  # the command is saturated all the same
+    # loop 1 kept its clamping: the same law in both runs until loop 2 saturates
+    t_sat = clamped.time[np.argmax(clamped.channel("v2") >= 10.0)]
+    early = clamped.time < t_sat
+    assert np.array_equal(clamped.channel("v1")[early], wound.channel("v1")[early])
+
+
 # -- sensors on algebraics -----------------------------------------------------------------------
 def _quad_data():
     return tomllib.loads(PLANT_FILE.read_text())

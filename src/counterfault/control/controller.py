@@ -51,7 +51,7 @@ class LoopGains:
     ``closed`` 1.0 for the PI law, 0.0 for the open-loop command profile; ``u0`` the initial
     actuator value and ``bumpless`` 1.0 where the kernel sets the integrator at the run's
     first control tick so that the first command is ``u0`` (0.0: the integrator starts where
-    the engine put it).
+    the engine put it); ``clamp`` 1.0 for clamping anti-windup, 0.0 for none.
     """
 
     kp: float
@@ -63,6 +63,7 @@ class LoopGains:
     closed: float
     u0: float = 0.0
     bumpless: float = 0.0
+    clamp: float = 1.0
 
     FIELDS: ClassVar[tuple[str, ...]] = ()
 
@@ -76,6 +77,10 @@ class LoopGains:
 
 
 LoopGains.FIELDS = tuple(f.name for f in fields(LoopGains))
+
+
+#: the anti-windup schemes of :class:`PIController`
+ANTI_WINDUP = ("clamping", "none")
 
 
 def _limits(u_max: float, u_min: float | None) -> tuple[float, float]:
@@ -102,7 +107,8 @@ class PIController:
     Gains in actuator units per unit of the controlled signal (the motor: V/rad, V/(rad s)).
     ``u0`` [actuator unit]: the initial actuator value, with a bumpless start (module doc);
     ``integrator0`` [actuator unit]: the integrator's initial value instead (default 0); give
-    one or neither.
+    one or neither.  ``anti_windup``: ``"clamping"`` (no integration while saturated and
+    pushing further out, the integrator kept within the limits) or ``"none"`` (it winds up).
     """
 
     kp: float = 6.0
@@ -113,8 +119,14 @@ class PIController:
     u_min: float | None = None
     u0: float | None = None
     integrator0: float | None = None
+    anti_windup: str = "clamping"
 
     def __post_init__(self) -> None:
+        if self.anti_windup not in ANTI_WINDUP:
+            raise ValueError(
+                f"controller.anti_windup must be one of {list(ANTI_WINDUP)},"
+                f" got {self.anti_windup!r}"
+            )
         if not (math.isfinite(self.kp) and self.kp > 0):
             raise ValueError(f"controller.kp must be a finite number > 0, got {self.kp!r}")
         if not (math.isfinite(self.ki) and self.ki >= 0):
@@ -148,8 +160,9 @@ class PIController:
         k_acc = loop.feedforward_gain("acceleration", nominal) if self.inertia_feedforward else 0.0
         k_vel = loop.feedforward_gain("velocity", nominal) if self.velocity_feedforward else 0.0
         bumpless = 0.0 if self.u0 is None else 1.0
+        clamp = 1.0 if self.anti_windup == "clamping" else 0.0
         return LoopGains(
-            self.kp, self.ki, k_acc, k_vel, lo, hi, 1.0, self.initial_command, bumpless
+            self.kp, self.ki, k_acc, k_vel, lo, hi, 1.0, self.initial_command, bumpless, clamp
         )
 
 

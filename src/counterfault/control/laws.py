@@ -32,6 +32,25 @@ def pi_step(
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def pi_step_unclamped(
+    e: float,
+    integ: float,
+    acc: float,
+    vel: float,
+    kp: float,
+    ki_ts: float,
+    k_acc: float,
+    k_vel: float,
+    u_min: float,
+    u_max: float,
+) -> tuple[float, float]:
+    """:func:`pi_step` without anti-windup (``anti_windup = "none"``): the command is
+    saturated, the integrator integrates every error, saturated or not (it winds up)."""
+    v = kp * e + integ + k_acc * acc + k_vel * vel
+    return min(max(v, u_min), u_max), integ + ki_ts * e
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def open_loop_step(command: float, u_min: float, u_max: float) -> float:
     """The open-loop command clipped to the actuator limits."""
     return min(max(command, u_min), u_max)

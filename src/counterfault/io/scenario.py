@@ -242,6 +242,7 @@ LOOP_CONTROLLER_FIELDS = (
     "command",
     "u0",
     "integrator0",
+    "anti_windup",
 )
 
 
@@ -269,6 +270,7 @@ class LoopControllerSpec(_Model):
     integrator0: float | None = Field(
         None, description="initial integrator [actuator unit] (instead of u0)"
     )
+    anti_windup: Literal["clamping", "none"] | None = None
 
 
 class ControllerSpec(_Model):
@@ -292,6 +294,11 @@ class ControllerSpec(_Model):
     )
     integrator0: float | None = Field(
         None, description="initial integrator [actuator unit] (instead of u0; default 0)"
+    )
+    anti_windup: Literal["clamping", "none"] = Field(
+        "clamping",
+        description="clamping: no integration while saturated and pushing further out;"
+        " none: the integrator winds up",
     )
     loops: dict[str, LoopControllerSpec] = Field(
         default_factory=dict,
@@ -350,6 +357,8 @@ class ControllerSpec(_Model):
                     )
                 if f["integrator0"] is not None:
                     raise ValueError("an open_loop loop has no integrator (integrator0)")
+                if f["anti_windup"] != "clamping":
+                    raise ValueError("an open_loop loop has no integrator (anti_windup)")
                 return OpenLoop(f["command"].build(), f["u_max"], f["u_min"], f["u0"])
             if f["command"] is not None:
                 raise ValueError("'command' is only for kind = 'open_loop'")
@@ -362,11 +371,13 @@ class ControllerSpec(_Model):
                 f["u_min"],
                 f["u0"],
                 f["integrator0"],
+                f["anti_windup"],
             )
         except ValueError as exc:
             msg = str(exc)
-            if msg.startswith("controller."):  # the component's own field name
-                raise ScenarioError(f"{where}.{msg.removeprefix('controller.')}") from None
+            if msg.startswith("controller."):  # "controller.<field> must ...": the field
+                field, _, rest = msg.removeprefix("controller.").partition(" ")
+                raise ScenarioError(f"{where}.{field}: {rest}") from None
             raise ScenarioError(f"{where}: {msg.removeprefix('controller: ')}") from None
 
 

@@ -531,7 +531,7 @@ def generate_source(spec: KernelSpec) -> str:
     extra |= {name for pair in SATURABLE.values() for name in pair}
     imports = sorted(set(COMPILED.values()) | set(SCALAR.values()) | extra)
     add("from counterfault.sim.mathfn import " + ", ".join(imports))
-    add("from counterfault.control.laws import open_loop_step, pi_step")
+    add("from counterfault.control.laws import open_loop_step, pi_step, pi_step_unclamped")
     add("")
     add("")
     args = (
@@ -690,11 +690,15 @@ def generate_source(spec: KernelSpec) -> str:
                 f"{bb}{IND * 2}CI[{li}, w] = u_0 - (kp * (r - Y[{si_}, w]) + k_acc * r_acc"
                 " + k_vel * r_vel)"
             )
-            add(f"{b}{IND * 2}for w in range(uwa, uwb):")
-            add(
-                f"{bb}{IND}U[{li}, w], CI[{li}, w] = pi_step(r - Y[{si_}, w], CI[{li}, w],"
-                " r_acc, r_vel, kp, ki_ts, k_acc, k_vel, umin, umax)"
-            )
+            # clamping anti-windup (pi_step), or none (pi_step_unclamped): one loop each
+            for k, law in enumerate(("pi_step", "pi_step_unclamped")):
+                cond = f"{row}{g['clamp']}] > 0.5" if k == 0 else ""
+                add(f"{b}{IND * 2}if {cond}:" if cond else f"{b}{IND * 2}else:")
+                add(f"{b}{IND * 3}for w in range(uwa, uwb):")
+                add(
+                    f"{bb}{IND * 2}U[{li}, w], CI[{li}, w] = {law}(r - Y[{si_}, w], CI[{li}, w],"
+                    " r_acc, r_vel, kp, ki_ts, k_acc, k_vel, umin, umax)"
+                )
             add(f"{b}{IND}else:")
             add(f"{b}{IND * 2}for w in range(uwa, uwb):")
             add(f"{bb}{IND}U[{li}, w] = open_loop_step(OL[{li}, jc], umin, umax)")
