@@ -302,9 +302,10 @@ class _Plan:
         loop_of: dict[str, int],
     ) -> list[str]:
         """Lines (inside a loop over worlds ``w``) that compute algebraic ``var`` as
-        ``y_a_<var>`` from the state at the sampling instant: the parameters, faults, inputs,
+        ``ya_<var>`` from the state at the sampling instant: the parameters, faults, inputs,
         slots and replacements of the step, the algebraics it reads, its mechanism (names
-        prefixed ``y_``, so nothing of the RK4 body is touched; plain divisions)."""
+        prefixed ``y_``, ``ya_``, ``yo_``, ``yr_``, so nothing of the RK4 body is touched;
+        plain divisions)."""
         p = self.spec.plant
         chain = self._closure(var)
         reads: set[str] = set()
@@ -313,7 +314,7 @@ class _Plan:
             if a in self.rep:
                 reads |= set(self.rep[a][1].names)
         names: dict[str, str] = {n: f"y_{n}" for n in reads}
-        names.update({a: f"y_a_{a}" for a in chain})
+        names.update({a: f"ya_{a}" for a in chain})
         fidx = {f: i for i, f in enumerate(p.fault_ids)}
         lines: list[str] = []
         for n in p.parameter_names:
@@ -330,21 +331,21 @@ class _Plan:
                 lines.append(f"y_{n} = X[{sidx[n]}, w]")  # state slots already applied
         for j, sl in enumerate(self.spec.slots):
             if sl.target in reads or sl.target in chain:
-                lines.append(f"y_o{j} = t >= OT0[{j}, w] and t < OT1[{j}, w]")
+                lines.append(f"yo_{j} = t >= OT0[{j}, w] and t < OT1[{j}, w]")
                 if sl.kind in ("parameter", "input"):
-                    lines.append(f"y_{sl.target} = OV[{j}, w] if y_o{j} else y_{sl.target}")
+                    lines.append(f"y_{sl.target} = OV[{j}, w] if yo_{j} else y_{sl.target}")
         for a in chain:
             code = self.mech[a].rename(names, COMPILED, fma="fma")
             if a in self.rep:
                 i, new = self.rep[a]
                 k = len(self.spec.slots) + i
-                lines.append(f"y_r{i} = t >= OT0[{k}, w] and t < OT1[{k}, w]")
+                lines.append(f"yr_{i} = t >= OT0[{k}, w] and t < OT1[{k}, w]")
                 alt = new.rename(names, COMPILED, fma="fma")
-                code = f"({alt}) if y_r{i} else ({code})"
-            lines.append(f"y_a_{a} = {code}")
+                code = f"({alt}) if yr_{i} else ({code})"
+            lines.append(f"ya_{a} = {code}")
             if a in self.slot:
                 j = self.slot[a]
-                lines.append(f"y_a_{a} = OV[{j}, w] if y_o{j} else y_a_{a}")
+                lines.append(f"ya_{a} = OV[{j}, w] if yo_{j} else ya_{a}")
         return lines
 
     def names(self, stage: str) -> dict[str, str]:
@@ -608,7 +609,7 @@ def generate_source(spec: KernelSpec) -> str:
                 v = f"U[{loop_of[s_.signal]}, w]"
             elif s_.signal in p.algebraic_names:
                 pre_w = plan.sensed_algebraic(s_.signal, sidx, pidx, loop_of)
-                v = f"y_a_{s_.signal}"
+                v = f"ya_{s_.signal}"
             else:
                 v = f"e_{s_.signal}"
             # The noise sample of world w is that of its group, NZ[grp[w], ...]: a gather,
