@@ -37,6 +37,8 @@ def quad():
 def _scenario(**update):
     sc = load_scenario(SCENARIO)
     data = sc.model_dump(exclude_unset=True) | {"plant": str(PLANT_FILE)} | update
+    if data.get("analysis") is None:
+        data.pop("robustness", None)  # its criteria compare worlds of [analysis]
     return parse_scenario(data, "test")
 
 
