@@ -332,16 +332,16 @@ def test_the_closed_loops_match_solve_ivp_with_the_same_pi_law_written_out_again
         h = list(sol.y[:, -1])
     hs, us = np.array(hs), np.array(us)
     # RK4 at dt = 0.01 s against time constants of 24-63 s: a local error of (dt/tau)^5 of a
-    # level, ~1e-17 m a step, below the rounding of the levels themselves; the loops feed it
-    # back with gains kp kc of 150 V/m, so the commands agree to ~1e-10 V.  The tolerances
-    # (1e-9 m, 1e-7 V) leave room for the reference's own error over 2000 restarts and are
-    # still 1e-7 of what moved.
+    # level, ~1e-17 m a step, below the rounding of the levels themselves; the reference
+    # promises rtol 1e-12 of ~0.1 m, 1e-13 m.  So 1e-12 m for the levels (measured: 9e-16 m)
+    # and, through the loops' gains kp kc = 150 V/m, 1e-9 V for the commands (measured:
+    # 9e-14 V); both are 1e-9 of what moved.
     for i, s in enumerate(quad.state_names):
         got = res.channel(s)
-        assert np.max(np.abs(got - hs[:, i])) < 1e-9, s
+        assert np.max(np.abs(got - hs[:, i])) < 1e-12, s
         assert np.ptp(got) > 2e-3, s  # the check is not of a level that does not move
     for i, a in enumerate(("v1", "v2")):
-        assert np.max(np.abs(res.channel(a) - us[:, i])) < 1e-7, a
+        assert np.max(np.abs(res.channel(a) - us[:, i])) < 1e-9, a
     assert np.ptp(us[:, 0]) > 0.5  # the loops worked
 
 
