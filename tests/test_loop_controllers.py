@@ -195,6 +195,24 @@ def test_a_bumpless_start_holds_the_operating_point_and_a_cold_start_does_not():
     assert np.min(cold.channel("h1")) < x0["h1"] - 0.01
 
 
+def test_a_declared_integrator_is_where_the_law_starts():
+    # integrator0 instead of u0: no bumpless start, the first command is kp e_0 + I_0 (noise
+    # off, so e_0 is the setpoint's rounding against the operating point's kc h1)
+    ctl = _scenario().controller.model_dump(exclude_unset=True)
+    ctl.pop("u0")
+    ctl["loops"]["v1"]["integrator0"] = 2.5
+    sc = _scenario(faults=[], analysis=None, controller=ctl, sensors={"noise": False})
+    quad = sc.build_plant()
+    x0 = {s: quad.initial[s](quad.defaults(), {"v1": 3.0, "v2": 3.0}) for s in quad.state_names}
+    sc = _scenario(faults=[], analysis=None, controller=ctl, sensors={"noise": False}, initial=x0)
+    res = _factual_run(sc, 1.0)
+    e0 = 6.131484 - 50.0 * x0["h1"]
+    assert abs(e0) < 1e-5
+    assert res.channel("v1")[0] == pytest.approx(3.0 * e0 + 2.5, abs=1e-12)
+    # loop 2 starts from 0: its command kp e_0 = -5e-7 V is clipped to u_min
+    assert res.channel("v2")[0] == max(0.0, 2.7 * (6.391579 - 50.0 * x0["h2"])) == 0.0
+
+
 def test_each_loop_has_its_own_anti_windup():
     # pump 2 worn from t = 300 s saturates at 10 V: with clamping its integrator stays within
     # the limits; without anti-windup it integrates the standing error and winds up
