@@ -127,6 +127,22 @@ def _dumps(obj: Any) -> str:
     return to_json(obj)
 
 
+#: the --html/--no-html option of every command that writes --out
+HtmlOpt = Annotated[
+    bool, typer.Option("--html/--no-html", help="with --out: also write report.html (one file)")
+]
+
+
+def _html_report(result: Any, path: Path, sc: Any, quiet: bool = False) -> None:
+    """Write report.html, the last output: a failure is ``error: PATH: ...`` with exit code 2
+    (through :func:`_user_errors`), the other outputs stay written."""
+    from counterfault.report.html import write_report
+
+    write_report(result, path, case=sc.case(), description=sc.description)
+    if not quiet:
+        out.print(f"  wrote {path}")
+
+
 class Fmt(str, Enum):
     csv = "csv"
     parquet = "parquet"
@@ -256,7 +272,7 @@ def graph(
 
 
 def _explain_and_report(
-    sc, out_dir: Path | None, as_json: bool, dt: float | None
+    sc, out_dir: Path | None, as_json: bool, dt: float | None, html: bool = True
 ) -> dict[str, Any]:
     from counterfault.report.figures import comparison_figure
     from counterfault.report.tables import rich_tables, write_all
@@ -281,6 +297,8 @@ def _explain_and_report(
         out.print(f"[dim]{len(ex.branches)} worlds simulated in {wall:.2f} s wall[/]")
         for p in written:
             out.print(f"  wrote {p}")
+    if out_dir is not None and html:
+        _html_report(ex, _inside(out_dir, sc.name) / "report.html", sc, as_json)
     return ex.to_dict() | {"wall_seconds": wall}
 
 
@@ -310,6 +328,7 @@ def explain(
         Path | None,
         typer.Option(help="log of the same test while healthy: the healthy-value prior"),
     ] = None,
+    html: HtmlOpt = True,
 ) -> None:
     """Counterfactual fault removal: table of scores, events and verdicts per symptom.
 
@@ -327,12 +346,12 @@ def explain(
             if dt is not None:
                 raise ValueError("--dt cannot be combined with --log (the log fixes the run)")
             result = _explain_log_and_report(
-                sc, log, columns, samples, out_dir, as_json, healthy_log
+                sc, log, columns, samples, out_dir, as_json, healthy_log, html
             )
         elif columns is not None or healthy_log is not None:
             raise ValueError("--columns and --healthy-log need --log")
         else:
-            result = _explain_and_report(sc, out_dir, as_json, dt)
+            result = _explain_and_report(sc, out_dir, as_json, dt, html)
     if as_json:
         print(_dumps(result))
 
@@ -350,7 +369,7 @@ def _abduction_options(sc) -> dict[str, Any]:
 
 
 def _explain_log_and_report(
-    sc, log, columns, samples, out_dir, as_json, healthy_log=None
+    sc, log, columns, samples, out_dir, as_json, healthy_log=None, html=True
 ) -> dict[str, Any]:
     from counterfault.abduction.counterfactual import explain_log
     from counterfault.abduction.estimate import abduce
@@ -395,6 +414,8 @@ def _explain_log_and_report(
         )
         for p in written:
             out.print(f"  wrote {p}")
+    if out_dir is not None and html:
+        _html_report(ex, out_dir / sc.name / "report.html", sc, as_json)
     return result
 
 
@@ -411,6 +432,7 @@ def abduce(
         Path | None,
         typer.Option(help="log of the same test while healthy: the healthy-value prior"),
     ] = None,
+    html: HtmlOpt = True,
 ) -> None:
     """Estimate the factual plant from a measured log: parameters, fault sizes, hidden T_w(t).
 
@@ -431,11 +453,14 @@ def abduce(
         written = write_estimate(est, out_dir)
     if as_json:
         print(_dumps(est.to_dict()))
-        return
-    for line in estimate_lines(est):
-        out.print(line, highlight=False)
-    for p in written:
-        out.print(f"  wrote {p}")
+    else:
+        for line in estimate_lines(est):
+            out.print(line, highlight=False)
+        for p in written:
+            out.print(f"  wrote {p}")
+    if html:
+        with _user_errors():
+            _html_report(est, out_dir / "report.html", sc, as_json)
 
 
 class Experiment(str, Enum):
@@ -452,6 +477,7 @@ def reproduce(
         bool, typer.Option("--json", help="print one JSON object on stdout")
     ] = False,
     dt: Annotated[float | None, typer.Option(help="override the RK4 step [s]")] = None,
+    html: HtmlOpt = True,
 ) -> None:
     """Reproduce the paper's experiments (Tables 1-2, Figures 2-3) from the built-in scenarios."""
     names = ["angle-ripple", "overheating"] if experiment is Experiment.all else [experiment.value]
@@ -459,7 +485,7 @@ def reproduce(
     _check_out(out_dir)
     with _user_errors():
         for n in names:
-            results.append(_explain_and_report(_load(n), out_dir, as_json, dt))
+            results.append(_explain_and_report(_load(n), out_dir, as_json, dt, html))
     if as_json:
         print(_dumps(results[0] if len(results) == 1 else {"experiments": results}))
 
@@ -492,6 +518,7 @@ def attribute(
         Definition, typer.Option(help="Halpern-Pearl definition of actual cause")
     ] = Definition.modified,
     dt: Annotated[float | None, typer.Option(help="override the RK4 step [s]")] = None,
+    html: HtmlOpt = True,
 ) -> None:
     """Who is responsible, how much, since when: all-subsets attribution and actual causes."""
     from counterfault.report.attribution import command
@@ -509,6 +536,7 @@ def attribute(
             definition=definition.value,
             console=out,
             progress=_progress,
+            html=html,
         )
     if as_json:
         print(_dumps(result))
@@ -558,6 +586,7 @@ def robustness(
         bool, typer.Option("--json", help="print one JSON object on stdout")
     ] = False,
     parquet: Annotated[bool, typer.Option(help="also write runs.parquet at the end")] = False,
+    html: HtmlOpt = True,
 ) -> None:
     """Randomised-parameter robustness study: how often do the verdicts hold?"""
     from counterfault.experiments.robustness import run_study
@@ -583,6 +612,9 @@ def robustness(
             )
     if as_json:
         print(_dumps(res.to_dict()))
+        if out_dir is not None and html:
+            with _user_errors():
+                _html_report(res, out_dir / "report.html", sc, quiet=True)
         return
     # wrapped here, so that a rate and its interval stay on one line
     out.print(res.text(out.width), highlight=False, markup=False, soft_wrap=True)
@@ -592,6 +624,9 @@ def robustness(
         with _user_errors():
             fig = robustness_figure(res, out_dir / "robustness.png", sc.case())
         out.print(f"  wrote {out_dir / 'runs.csv'}, {out_dir / 'summary.json'}, {fig}")
+        if html:
+            with _user_errors():
+                _html_report(res, out_dir / "report.html", sc)
 
 
 @app.command()

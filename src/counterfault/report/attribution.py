@@ -313,63 +313,88 @@ def _md_table(head: list[str], rows: list[list[str]]) -> list[str]:
     return lines + [""]
 
 
-def markdown(a: Attribution) -> str:
+def markdown_tables(a: Attribution) -> list[tuple[str, list[str], list[list[str]]]]:
+    """(what, head, rows) of each table of ``attribution.md``, formatted once here (the HTML
+    report shows the same cells); ``what`` is one of coalitions, values, interactions,
+    causation, removal_times, over_time."""
     scs = display_scores(a)
     evs = a.table.event_names
-    lines = [f"# {a.scenario}: attribution over {len(a.faults)} faults", ""]
-    lines += _md_table(
-        ["present"] + scs + list(evs),
-        [
-            ["+".join(_ordered(a, c.present)) or "none"]
-            + [_num(c.scores[s]) for s in scs]
-            + ["yes" if c.events[e] else "no" for e in evs]
-            for c in a.table.coalitions
-        ],
-    )
-    head = ["fault"] + [f"{k} {s}" for s in scs for k in ("Shapley", "Banzhaf")]
-    rows = [[f] + [_num(d[s][f]) for s in scs for d in (a.shapley, a.banzhaf)] for f in a.faults]
-    lines += _md_table(head, rows)
-    if len(a.faults) >= 2:
-        lines += _md_table(
-            ["pair"] + [f"I {s}" for s in scs],
+    out = [
+        (
+            "coalitions",
+            ["present"] + scs + list(evs),
             [
-                [f"{i}+{j}"] + [_num(a.interactions[s][(i, j)]) for s in scs]
-                for (i, j) in a.interactions[scs[0]]
+                ["+".join(_ordered(a, c.present)) or "none"]
+                + [_num(c.scores[s]) for s in scs]
+                + ["yes" if c.events[e] else "no" for e in evs]
+                for c in a.table.coalitions
             ],
         )
-    lines += _md_table(
-        ["event", "fault", "but-for necessary", "sufficient", "responsibility"],
-        [
+    ]
+    head = ["fault"] + [f"{k} {s}" for s in scs for k in ("Shapley", "Banzhaf")]
+    rows = [[f] + [_num(d[s][f]) for s in scs for d in (a.shapley, a.banzhaf)] for f in a.faults]
+    out.append(("values", head, rows))
+    if len(a.faults) >= 2:
+        out.append(
+            (
+                "interactions",
+                ["pair"] + [f"I {s}" for s in scs],
+                [
+                    [f"{i}+{j}"] + [_num(a.interactions[s][(i, j)]) for s in scs]
+                    for (i, j) in a.interactions[scs[0]]
+                ],
+            )
+        )
+    out.append(
+        (
+            "causation",
+            ["event", "fault", "but-for necessary", "sufficient", "responsibility"],
             [
-                ev,
-                f,
-                "yes" if c.but_for[f] else "no",
-                "yes" if c.sufficient[f] else "no",
-                _deg(c.responsibility[f]),
-            ]
-            for ev, c in a.causation.items()
-            for f in a.faults
-        ],
-    )
-    lines += [f"- {x}" for x in cause_lines(a)] + [""]
-    if a.removal_times:
-        lines += _md_table(
-            ["event", "fault", "latest preventing repair [s]", "first failing [s]", "monotone"],
-            [
-                [ev, f, f"{rt.latest_s:.2f}", f"{rt.failing_s:.2f}", str(rt.monotone)]
-                for (f, ev), rt in a.removal_times.items()
+                [
+                    ev,
+                    f,
+                    "yes" if c.but_for[f] else "no",
+                    "yes" if c.sufficient[f] else "no",
+                    _deg(c.responsibility[f]),
+                ]
+                for ev, c in a.causation.items()
+                for f in a.faults
             ],
+        )
+    )
+    if a.removal_times:
+        out.append(
+            (
+                "removal_times",
+                ["event", "fault", "latest preventing repair [s]", "first failing [s]", "monotone"],
+                [
+                    [ev, f, f"{rt.latest_s:.2f}", f"{rt.failing_s:.2f}", str(rt.monotone)]
+                    for (f, ev), rt in a.removal_times.items()
+                ],
+            )
         )
     if a.over_time is not None:
         ot = a.over_time
-        lines += _md_table(
-            ["window [s]", f"{ot.score} after"] + list(ot.faults),
-            [
-                [f"{ot.edges[k]:.0f}-{ot.edges[k + 1]:.0f}", _num(ot.levels[k + 1])]
-                + [_num(s[f]) for f in ot.faults]
-                for k, s in enumerate(ot.shares)
-            ],
+        out.append(
+            (
+                "over_time",
+                ["window [s]", f"{ot.score} after"] + list(ot.faults),
+                [
+                    [f"{ot.edges[k]:.0f}-{ot.edges[k + 1]:.0f}", _num(ot.levels[k + 1])]
+                    + [_num(s[f]) for f in ot.faults]
+                    for k, s in enumerate(ot.shares)
+                ],
+            )
         )
+    return out
+
+
+def markdown(a: Attribution) -> str:
+    lines = [f"# {a.scenario}: attribution over {len(a.faults)} faults", ""]
+    for what, head, rows in markdown_tables(a):
+        lines += _md_table(head, rows)
+        if what == "causation":
+            lines += [f"- {x}" for x in cause_lines(a)] + [""]
     return "\n".join(lines)
 
 
@@ -527,11 +552,13 @@ def command(
     definition: str,
     console: Any,
     progress: Any,
+    html: bool = False,
 ) -> dict[str, Any]:
     """The body of ``counterfault attribute``: attribute, print, write (into ``out_dir``, the
     scenario's own folder); returns the JSON object.
 
-    ``progress(label)`` is a context manager yielding a progress callback (the CLI's bar).
+    ``progress(label)`` is a context manager yielding a progress callback (the CLI's bar);
+    ``html``: also write ``report.html`` into ``out_dir``, last (an ``OSError`` names it).
     """
     import time
 
@@ -557,5 +584,16 @@ def command(
             f" {a.table.wall_seconds:.2f} s; {wall:.2f} s wall in all[/]"
         )
         for p in written:
+            console.print(f"  wrote {p}")
+    if out_dir is not None and html:
+        from counterfault.report.html import write_report
+
+        p = write_report(
+            a,
+            out_dir / "report.html",
+            case=scenario.case(),
+            description=getattr(scenario, "description", None),
+        )
+        if not as_json:
             console.print(f"  wrote {p}")
     return a.to_dict()

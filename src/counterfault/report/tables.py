@@ -116,15 +116,24 @@ def rich_table(ex: Explanation) -> Table:
     return rich_tables(ex, width=10_000)[0]
 
 
-def markdown(ex: Explanation) -> str:
+def worlds_table(ex: Explanation) -> tuple[list[str], list[list[str]]]:
+    """(head, one row of cells per world) of the worlds table: what ``table.md`` and the HTML
+    report show, formatted once here."""
     cols = columns(ex)
     head = ["world", "removed"] + [c for c, _ in cols] + _event_titles(ex)
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    rows = []
     for b in ex.branches:
         cells = [b.name, "+".join(b.removed) or "none"]
         cells += [_fmt(b.scores[k], k) for _, k in cols]
         cells += _event_cells(ex, b)
-        lines.append("| " + " | ".join(cells) + " |")
+        rows.append(cells)
+    return head, rows
+
+
+def markdown(ex: Explanation) -> str:
+    head, rows = worlds_table(ex)
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines += ["| " + " | ".join(cells) + " |" for cells in rows]
     lines.append("")
     lines += [f"- {v.text}" for v in ex.verdicts]
     return "\n".join(lines) + "\n"
