@@ -1,0 +1,200 @@
+"""The HTML report without a browser: the pyramid format, self-containment, escaping, the CLI.
+
+The browser checks (figures drawn, zoom, no request leaving the page) are in
+``test_report_browser.py``; these hold where no chromium is installed.  Scenarios are the
+built-in overheating file shortened to a few seconds (the report's structure does not depend
+on the duration); the long pyramid is a synthetic 1200 s trace at 1 kHz.
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+from markupsafe import escape
+from report_pages import decode, embedded
+from typer.testing import CliRunner
+
+from counterfault.cli import app
+from counterfault.report import series
+from counterfault.report.html import CSP, SIZE_BUDGET, write_report
+
+EVIL = "<script>window.pwned = 1</script> & <b>bold</b>"
+
+
+def short_toml(seconds: float = 4.0, description: str | None = None) -> str:
+    """The built-in overheating scenario cut to ``seconds`` (load step at half time)."""
+    from counterfault.io.builtin import builtin_path
+
+    text = builtin_path("overheating").read_text()
+    text = re.sub(r"(?m)^duration = .*$", f"duration = {seconds}", text)
+    text = re.sub(r"(?m)^time = 600.0.*$", f"time = {seconds / 2}", text)
+    if description is not None:
+        esc = description.replace("\\", "\\\\").replace('"', '\\"')
+        text = re.sub(r"(?m)^description = .*$", f'description = "{esc}"', text)
+    return text
+
+
+# ------------------------------------------------------------------------------ the pyramid
+
+
+def _long_trace():
+    """1200 s at 1 kHz: a slow rise, noise, a 3 ms spike at 700 s, 10 missing samples."""
+    rng = np.random.default_rng(7)
+    t = np.arange(1_200_000) * 1e-3
+    y = 40 + 60 * (1 - np.exp(-t / 400)) + rng.normal(0, 0.05, t.size)
+    y[700_000:700_003] += 25.0
+    y[900_000:900_010] = np.nan
+    return t, y
+
+
+def test_a_long_trace_decodes_to_its_min_max_pyramid_and_full_rate_windows():
+    t, y = _long_trace()
+    enc = series.encode(y, 0.0, 1e-3, marks=[300.0, 700.001])
+    segs = decode(enc)
+    tol = enc["scale"] * 0.51  # half a quantisation step, and a rounding margin
+    levels = [s for s in segs if s["kind"] == "level"]
+    assert [s["bin"] for s in levels] == [64 * 4**k for k in range(len(levels))]
+    assert levels[-1]["n"] <= series.POINT_BUDGET < levels[-2]["n"]
+    for s in levels:
+        b = s["bin"]
+        nb = -(-y.size // b)
+        pad = np.concatenate([y, np.full(nb * b - y.size, np.nan)]).reshape(nb, b)
+        with np.errstate(invalid="ignore"):
+            lo = np.where(np.isnan(pad), np.inf, pad).min(axis=1)
+            hi = np.where(np.isnan(pad), -np.inf, pad).max(axis=1)
+        pairs = s["y"].reshape(nb, 2)
+        np.testing.assert_allclose(np.min(pairs, axis=1), lo, atol=tol)
+        np.testing.assert_allclose(np.max(pairs, axis=1), hi, atol=tol)
+        # points evenly spaced at a quarter and three quarters of each bin
+        np.testing.assert_allclose(s["x"][:2], [b * 1e-3 / 4, 3 * b * 1e-3 / 4])
+    # the spike survives to the coarsest level (min/max keeps every peak)
+    assert np.nanmax(levels[-1]["y"]) == pytest.approx(np.nanmax(y), abs=tol)
+    wins = [s for s in segs if s["kind"] == "window"]
+    assert len(wins) == 2 and all(w["n"] == 10_000 for w in wins)
+    for w in wins:
+        j = int(round(w["x0"] / 1e-3))
+        np.testing.assert_allclose(w["y"], y[j : j + w["n"]], atol=tol)
+    # the whole trace ships in a fraction of its float32 size (4.8 MB)
+    assert len(enc["data"]) < 600_000
+
+
+def test_missing_samples_come_back_missing():
+    y = np.array([1.0, np.nan, 3.0, 2.0])
+    (seg,) = decode(series.encode(y, 5.0, 0.5))
+    assert np.isnan(seg["y"][1]) and seg["x"].tolist() == [5.0, 5.5, 6.0, 6.5]
+    np.testing.assert_allclose(seg["y"][[0, 2, 3]], [1.0, 3.0, 2.0], atol=1e-4)
+
+
+def test_a_short_trace_ships_its_samples_only():
+    enc = series.encode(np.linspace(0, 1, 100), 0.0, 0.1)
+    assert [(s["kind"], s["bin"], s["n"]) for s in enc["segments"]] == [("level", 1, 100)]
+
+
+@pytest.mark.parametrize(
+    ("y", "dt", "what"),
+    [(np.zeros((2, 2)), 0.1, "1-D"), (np.zeros(0), 0.1, "non-empty"), (np.ones(3), 0.0, "dt")],
+)
+def test_a_trace_that_cannot_be_encoded_is_refused_with_the_reason(y, dt, what):
+    with pytest.raises(ValueError, match=what):
+        series.encode(y, 0.0, dt)
+
+
+# ------------------------------------------------------------------------------ the page
+
+
+@pytest.fixture(scope="module")
+def short_scenario(tmp_path_factory):
+    d = tmp_path_factory.mktemp("scen")
+    p = d / "short.toml"
+    p.write_text(short_toml(4.0, EVIL))
+    return p
+
+
+@pytest.fixture(scope="module")
+def short_explanation(short_scenario):
+    from counterfault.io.scenario import load_scenario
+    from counterfault.responsibility.analysis import explain
+
+    sc = load_scenario(str(short_scenario))
+    return sc, explain(sc)
+
+
+def test_a_report_is_one_file_that_loads_nothing(short_explanation, tmp_path):
+    sc, ex = short_explanation
+    p = write_report(ex, tmp_path / "r.html", case=sc.case(), description=sc.description)
+    html = p.read_text()
+    assert not re.search(r"<script[^>]*\bsrc\s*=", html, re.I)
+    assert not re.search(r"<link\b", html, re.I)
+    assert not re.search(r"<iframe|<img[^>]*src=\"http", html, re.I)
+    assert f'<meta http-equiv="Content-Security-Policy" content="{escape(CSP)}">' in html
+    assert p.stat().st_size < SIZE_BUDGET
+    data = embedded(p)
+    assert data["result"]["scenario"] == "overheating"
+    assert [f["id"] for f in data["figures"]] == ["fig-trajectories"]
+
+
+def test_the_worlds_table_holds_the_cells_of_table_md(short_explanation, tmp_path):
+    from counterfault.report.tables import markdown, worlds_table
+
+    sc, ex = short_explanation
+    data = embedded(write_report(ex, tmp_path / "r.html", case=sc.case()))
+    head, rows = worlds_table(ex)
+    assert data["tables"]["worlds-table"]["rows"] == rows
+    md = markdown(ex).splitlines()
+    assert md[0] == "| " + " | ".join(head) + " |"
+    assert md[2 : 2 + len(rows)] == ["| " + " | ".join(r) + " |" for r in rows]
+
+
+def test_text_from_the_scenario_is_shown_never_run(short_explanation, tmp_path):
+    sc, ex = short_explanation
+    html = write_report(ex, tmp_path / "r.html", description=sc.description).read_text()
+    assert "&lt;script&gt;window.pwned = 1&lt;/script&gt; &amp; &lt;b&gt;bold&lt;/b&gt;" in html
+    assert "<script>window.pwned" not in html and "<b>bold</b>" not in html
+
+
+def test_a_result_without_a_report_is_refused_with_what_is_taken(tmp_path):
+    with pytest.raises(TypeError, match="Explanation"):
+        write_report({"not": "a result"}, tmp_path / "r.html")
+
+
+# ------------------------------------------------------------------------------ the CLI
+
+
+def test_explain_writes_report_html_and_no_html_turns_it_off(short_scenario, tmp_path):
+    r = CliRunner().invoke(app, ["explain", str(short_scenario), "--out", str(tmp_path / "a")])
+    assert r.exit_code == 0, r.output
+    page = tmp_path / "a" / "overheating" / "report.html"
+    assert page.exists() and f"wrote {page}" in r.output.replace("\n", "")
+    args = ["explain", str(short_scenario), "--out", str(tmp_path / "b"), "--no-html"]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "b" / "overheating" / "table.md").exists()
+    assert not (tmp_path / "b" / "overheating" / "report.html").exists()
+
+
+def test_a_report_that_cannot_be_written_is_an_error_after_the_other_outputs(
+    short_scenario, tmp_path
+):
+    blocked = tmp_path / "o" / "overheating" / "report.html"
+    blocked.mkdir(parents=True)  # a folder where the file should go (root ignores chmod)
+    r = CliRunner().invoke(app, ["explain", str(short_scenario), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2
+    assert f"error: {blocked}: Is a directory" in " ".join(r.output.split())
+    assert "Traceback" not in r.output
+    assert (blocked.parent / "table.md").exists() and (blocked.parent / "figure.png").exists()
+
+
+def test_robustness_writes_the_study_report(tmp_path):
+    scen = tmp_path / "short.toml"
+    scen.write_text(short_toml(2.0))
+    out = tmp_path / "s"
+    r = CliRunner().invoke(app, ["robustness", str(scen), "--runs", "2", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    data = embedded(out / "report.html")
+    assert data["kind"] == "study" and data["result"]["runs"] == 2
+    assert len(data["tables"]["study-runs"]["rows"]) == 2
+    assert [f["id"] for f in data["figures"]] == ["fig-study"]
+    html = (out / "report.html").read_text()
+    assert "95 % Wilson interval" in html
