@@ -428,7 +428,7 @@ def _explanation_page(page: _Page, ex: Any, case: Any, verdicts: Any = None) -> 
         fig,
         height,
         "Drag to zoom (the time axis is shared), double-click to reset. Dashed red: limits;"
-        " dotted red: where the factual world crosses a limit; dotted grey: fault onsets."
+        " dotted red: where the factual world passes a limit; dotted grey: fault onsets."
         " Long runs are drawn from a min/max pyramid at the zoom's resolution (every peak kept).",
     )
 
@@ -445,10 +445,14 @@ def _yname(k: int) -> tuple[str, str]:
 
 
 def _crossing(t: np.ndarray, y: np.ndarray, limit: float) -> float | None:
-    above = np.flatnonzero(y >= limit)
-    if above.size == 0 or above[0] == 0:
+    """The first time ``y`` passes ``limit`` (upwards or downwards; None: it stays on its
+    starting side)."""
+    side = np.sign(y - limit)
+    start = side[np.flatnonzero(np.isfinite(side) & (side != 0))[:1]]
+    if start.size == 0:
         return None
-    return float(t[above[0]])
+    other = np.flatnonzero(side == -start[0])
+    return float(t[other[0]]) if other.size else None
 
 
 def _trajectory_figure(page: _Page, ex: Any) -> tuple[dict[str, Any], int]:
@@ -558,7 +562,7 @@ def _trajectory_figure(page: _Page, ex: Any) -> tuple[dict[str, Any], int]:
                 "x": tc,
                 "yref": f"{yn} domain",
                 "y": 0.02,
-                "text": f"factual crosses {label} at {tc:.4g} s",
+                "text": f"factual passes {label} at {tc:.4g} s",
                 "showarrow": False,
                 "xanchor": "left",
                 "font": {"color": "red", "size": 10},

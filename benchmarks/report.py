@@ -1,0 +1,86 @@
+"""Size and opening time of the overheating report (docs/report.md).
+
+    python benchmarks/report.py [--opens 5] [--keep PATH] [--screenshot PNG]
+
+Builds the report of ``counterfault reproduce overheating`` (the whole 1200 s run), then opens
+it ``--opens`` times in Debian's chromium (headless, Playwright, offline) and prints the file
+size, the time from navigation to the page's ready flag (median, min, max; each open in a
+fresh page of one browser) and where it goes: until report.js starts (the HTML parsed and
+plotly.js evaluated) and from there until every figure is drawn.  The load average is
+printed too: on a shared machine the times scale with it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--host-resolver-rules=MAP * ~NOTFOUND",
+]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--opens", type=int, default=5)
+    ap.add_argument("--keep", type=Path, help="write the report here (default: a temp file)")
+    ap.add_argument("--screenshot", type=Path, help="save a screenshot of the first open")
+    a = ap.parse_args()
+
+    from playwright.sync_api import sync_playwright
+
+    from counterfault.io.scenario import load_scenario
+    from counterfault.report.html import write_report
+    from counterfault.responsibility.analysis import explain
+
+    sc = load_scenario("overheating")
+    t0 = time.perf_counter()
+    ex = explain(sc)
+    t1 = time.perf_counter()
+    path = a.keep or Path(tempfile.mkdtemp()) / "report.html"
+    write_report(ex, path, case=sc.case(), description=sc.description, command="benchmark")
+    t2 = time.perf_counter()
+    print(f"explain {t1 - t0:.1f} s, write_report {t2 - t1:.2f} s")
+    print(f"size {path.stat().st_size / 1e6:.2f} MB ({path.stat().st_size} bytes)")
+    ready, script, drawn = [], [], []
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=shutil.which("chromium"), args=ARGS)
+        ctx = b.new_context(offline=True, viewport={"width": 1280, "height": 900})
+        for k in range(a.opens):
+            page = ctx.new_page()
+            s = time.perf_counter()
+            page.goto(path.as_uri())
+            page.wait_for_function("document.body.dataset.ready !== '0'", timeout=120_000)
+            ready.append(time.perf_counter() - s)
+            assert page.evaluate("document.body.dataset.ready") == "1"
+            tm = page.evaluate("window.cfReport.timing")
+            script.append(tm["script"] / 1e3)
+            drawn.append((tm["drawn"] - tm["script"]) / 1e3)
+            if k == 0 and a.screenshot is not None:
+                page.screenshot(path=str(a.screenshot), full_page=True)
+            page.close()
+        b.close()
+
+    def fmt(v: list[float]) -> str:
+        return f"median {statistics.median(v):.2f} s (min {min(v):.2f}, max {max(v):.2f})"
+
+    print(f"ready after navigation: {fmt(ready)} over {a.opens} opens")
+    print(f"  until report.js starts (HTML parsed, plotly.js evaluated): {fmt(script)}")
+    print(f"  decoding and drawing every figure: {fmt(drawn)}")
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+
+
+if __name__ == "__main__":
+    main()
