@@ -1,8 +1,9 @@
 """Size and opening time of the overheating report (docs/report.md).
 
-    python benchmarks/report.py [--opens 5] [--keep PATH] [--screenshot PNG]
+    python benchmarks/report.py [--opens 5] [--keep PATH | --report PATH] [--screenshot PNG]
 
-Builds the report of ``counterfault reproduce overheating`` (the whole 1200 s run), then opens
+Builds the report of ``counterfault reproduce overheating`` (the whole 1200 s run; or takes
+the one ``--report`` names, e.g. out/reproduce/overheating/report.html), then opens
 it ``--opens`` times in Debian's chromium (headless, Playwright, offline) and prints the file
 size, the time from navigation to the page's ready flag (median, min, max; each open in a
 fresh page of one browser) and where it goes: until report.js starts (the HTML parsed and
@@ -36,6 +37,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--opens", type=int, default=5)
     ap.add_argument("--keep", type=Path, help="write the report here (default: a temp file)")
+    ap.add_argument("--report", type=Path, help="open this report instead of building one")
     ap.add_argument("--screenshot", type=Path, help="save a screenshot of the first open")
     a = ap.parse_args()
 
@@ -45,14 +47,17 @@ def main() -> None:
     from counterfault.report.html import write_report
     from counterfault.responsibility.analysis import explain
 
-    sc = load_scenario("overheating")
-    t0 = time.perf_counter()
-    ex = explain(sc)
-    t1 = time.perf_counter()
-    path = a.keep or Path(tempfile.mkdtemp()) / "report.html"
-    write_report(ex, path, case=sc.case(), description=sc.description, command="benchmark")
-    t2 = time.perf_counter()
-    print(f"explain {t1 - t0:.1f} s, write_report {t2 - t1:.2f} s")
+    if a.report is not None:
+        path = a.report.resolve()
+    else:
+        sc = load_scenario("overheating")
+        t0 = time.perf_counter()
+        ex = explain(sc)
+        t1 = time.perf_counter()
+        path = a.keep or Path(tempfile.mkdtemp()) / "report.html"
+        write_report(ex, path, case=sc.case(), description=sc.description)
+        t2 = time.perf_counter()
+        print(f"explain {t1 - t0:.1f} s, write_report {t2 - t1:.2f} s")
     print(f"size {path.stat().st_size / 1e6:.2f} MB ({path.stat().st_size} bytes)")
     ready, script, drawn = [], [], []
     with sync_playwright() as p:

@@ -488,7 +488,11 @@ def _trajectory_figure(page: _Page, ex: Any) -> tuple[dict[str, Any], int]:
         "hovermode": "closest",
         "dragmode": "zoom",
         "legend": {"orientation": "h", "y": 1.0, "yanchor": "bottom", "x": 0},
-        "xaxis": {"title": {"text": "time [s]"}, "anchor": _yname(len(panels))[0]},
+        "xaxis": {
+            "title": {"text": "time [s]"},
+            "anchor": _yname(len(panels))[0],
+            "range": [t0, float(t[-1])],  # the run (a double-click comes back to it)
+        },
         "shapes": [],
         "annotations": [],
     }
@@ -746,7 +750,11 @@ def _estimate_sections(page: _Page, est: Any) -> None:
         "margin": {"l": 80, "r": 20, "t": 30, "b": 50},
         "hovermode": "closest",
         "legend": {"orientation": "h", "y": 1.0, "yanchor": "bottom", "x": 0},
-        "xaxis": {"title": {"text": "time [s]"}, "anchor": _yname(len(rows_spec))[0]},
+        "xaxis": {
+            "title": {"text": "time [s]"},
+            "anchor": _yname(len(rows_spec))[0],
+            "range": [t0, float(t[-1])],
+        },
         "shapes": [],
     }
     traces = []
