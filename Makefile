@@ -15,6 +15,7 @@ $(STAMP): pyproject.toml
 ## demo: reproduce both experiments of the paper (tables, verdicts, figures in out/reproduce)
 demo: $(STAMP)
 	$(VENV)/bin/counterfault reproduce all --out out/reproduce
+	@echo "open out/reproduce/overheating/report.html"
 
 ## test: the default suite (well under 10 minutes on 2 cores)
 test: $(STAMP)

@@ -8,7 +8,9 @@ it ``--opens`` times in Debian's chromium (headless, Playwright, offline) and pr
 size, the time from navigation to the page's ready flag (median, min, max; each open in a
 fresh page of one browser) and where it goes: until report.js starts (the HTML parsed and
 plotly.js evaluated) and from there until every figure is drawn.  The load average is
-printed too: on a shared machine the times scale with it.
+printed too: on a shared machine the times scale with it.  ``--plotly-js FILE`` swaps the
+inlined plotly.js for another build of it (to measure a partial bundle such as npm's
+plotly.js-basic-dist-min of the same version; the report does not ship one).
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ def main() -> None:
     ap.add_argument("--opens", type=int, default=5)
     ap.add_argument("--keep", type=Path, help="write the report here (default: a temp file)")
     ap.add_argument("--report", type=Path, help="open this report instead of building one")
+    ap.add_argument("--plotly-js", type=Path, help="measure with this plotly.js build inlined")
     ap.add_argument("--screenshot", type=Path, help="save a screenshot of the first open")
     a = ap.parse_args()
 
@@ -58,6 +61,14 @@ def main() -> None:
         write_report(ex, path, case=sc.case(), description=sc.description)
         t2 = time.perf_counter()
         print(f"explain {t1 - t0:.1f} s, write_report {t2 - t1:.2f} s")
+    if a.plotly_js is not None:
+        from plotly.offline import get_plotlyjs
+
+        text = path.read_text(encoding="utf-8")
+        assert text.count(get_plotlyjs()) == 1, "the report does not inline this plotly.js"
+        path = Path(tempfile.mkdtemp()) / "swapped.html"
+        path.write_text(text.replace(get_plotlyjs(), a.plotly_js.read_text()), encoding="utf-8")
+        print(f"plotly.js swapped for {a.plotly_js}")
     print(f"size {path.stat().st_size / 1e6:.2f} MB ({path.stat().st_size} bytes)")
     ready, script, drawn = [], [], []
     with sync_playwright() as p:
