@@ -526,17 +526,20 @@ def attribute(
     _check_out(out_dir)
     with _user_errors():
         sc = _load(scenario)
+        d = _inside(out_dir, sc.name) if out_dir is not None else None
         result = command(
             sc,
             faults=faults,
             windows=windows,
             as_json=as_json,
-            out_dir=_inside(out_dir, sc.name) if out_dir is not None else None,
+            out_dir=d,
             dt=dt,
             definition=definition.value,
             console=out,
             progress=_progress,
-            html=html,
+            then=(lambda a: _html_report(a, d / "report.html", sc, as_json))
+            if d is not None and html
+            else None,
         )
     if as_json:
         print(_dumps(result))

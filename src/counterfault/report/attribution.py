@@ -552,13 +552,14 @@ def command(
     definition: str,
     console: Any,
     progress: Any,
-    html: bool = False,
+    then: Any = None,
 ) -> dict[str, Any]:
     """The body of ``counterfault attribute``: attribute, print, write (into ``out_dir``, the
     scenario's own folder); returns the JSON object.
 
     ``progress(label)`` is a context manager yielding a progress callback (the CLI's bar);
-    ``html``: also write ``report.html`` into ``out_dir``, last (an ``OSError`` names it).
+    ``then(attribution)``, if given, runs last, after every output (the CLI writes the HTML
+    report there).
     """
     import time
 
@@ -585,15 +586,6 @@ def command(
         )
         for p in written:
             console.print(f"  wrote {p}")
-    if out_dir is not None and html:
-        from counterfault.report.html import write_report
-
-        p = write_report(
-            a,
-            out_dir / "report.html",
-            case=scenario.case(),
-            description=getattr(scenario, "description", None),
-        )
-        if not as_json:
-            console.print(f"  wrote {p}")
+    if then is not None:
+        then(a)
     return a.to_dict()
