@@ -229,3 +229,43 @@ def test_explain_with_a_log_and_abduce_write_the_estimate_into_their_reports(tmp
     assert r.exit_code == 0, r.output
     data = embedded(tmp_path / "ab" / "report.html")
     assert data["kind"] == "estimate" and [f["id"] for f in data["figures"]] == ["fig-estimate"]
+
+
+def test_an_abduction_study_report_has_its_calibration_table_and_figure(tmp_path):
+    """A hand-made abduction-mode table (the columns the study writes), so that the
+    calibration figure's bins can be checked by hand: probabilities 0.05 (truth no, twice),
+    0.55 (one yes, one no) and 0.97 (yes, four times)."""
+    import pandas as pd
+
+    from counterfault.experiments.robustness.results import StudyResult
+    from counterfault.responsibility.criteria import Criterion
+
+    c = Criterion(("FMF1",), "winding_overheat", "winding overheating")
+    p = [0.05, 0.05, 0.55, 0.55, 0.97, 0.97, 0.97, 0.97]
+    truth = [False, False, True, False, True, True, True, True]
+    ok = [True, True, True, False, True, True, True, True]
+    n = len(p)
+    table = pd.DataFrame(
+        {
+            "run": range(n),
+            "seed": range(100, 100 + n),
+            "status": ["ok"] * n,
+            "success": ok,
+            f"success[{c.key}]": ok,
+            "reason": ["" if k else "disagrees" for k in ok],
+            f"probability[{c.key}]": p,
+            f"robust[{c.key}]": [x <= 0.05 or x >= 0.95 for x in p],
+            f"truth[{c.key}]": truth,
+            "Tw_rms_err_C": np.linspace(0.1, 0.8, n),
+        }
+    )
+    res = StudyResult("overheating", "abduction", 0.25, 2, ("k", "R0"), (c,), n, table)
+    data = embedded(write_report(res, tmp_path / "r.html"))
+    assert [f["id"] for f in data["figures"]] == ["fig-calibration"]  # no case: no histograms
+    (diag, curve) = data["figures"][0]["data"]
+    assert diag["name"] == "calibrated" and curve["name"] == c.key
+    assert curve["x"] == pytest.approx([0.05, 0.55, 0.97])
+    assert curve["y"] == pytest.approx([0.0, 0.5, 1.0])
+    cal = dict(data["tables"]["study-calibration"]["rows"])
+    assert cal["verdicts"] == "8" and cal["misses"] == "1"
+    assert len(data["tables"]["study-runs"]["rows"]) == n

@@ -72,9 +72,16 @@ def command_line() -> str:
 @lru_cache(maxsize=1)
 def git_commit() -> str | None:
     """The commit of the counterfault checkout that runs (``+dirty`` with local changes), or
-    None outside a git checkout (an installed wheel)."""
+    None outside a git checkout (an installed wheel, even one inside another repository's
+    folder: this file must be tracked)."""
     where = str(_HERE)
     try:
+        subprocess.run(
+            ["git", "-C", where, "ls-files", "--error-unmatch", Path(__file__).name],
+            capture_output=True,
+            timeout=5,
+            check=True,
+        )
         head = subprocess.run(
             ["git", "-C", where, "rev-parse", "--short=12", "HEAD"],
             capture_output=True,
