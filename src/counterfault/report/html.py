@@ -435,6 +435,7 @@ def _explanation_page(page: _Page, ex: Any, case: Any, verdicts: Any = None) -> 
         fig,
         height,
         "Drag to zoom (the time axis is shared), double-click to reset. Dashed red: limits;"
+        " shaded red: where the factual world's angle lies in the diagnostic sector;"
         " dotted red: where the factual world passes a limit; dotted grey: fault onsets."
         " Long runs are drawn from a min/max pyramid at the zoom's resolution (every peak kept).",
     )
@@ -460,6 +461,27 @@ def _crossing(t: np.ndarray, y: np.ndarray, limit: float) -> float | None:
         return None
     other = np.flatnonzero(side == -start[0])
     return float(t[other[0]]) if other.size else None
+
+
+#: the most shaded spans one panel draws (a sector crossed more often is not shaded)
+MAX_SPANS = 1000
+
+
+def _sector_spans(res: Any, panel: Any, t: np.ndarray) -> list[tuple[float, float]]:
+    """[start, end] times where the factual world's channel lies in the panel's angular
+    sector (``ComparisonPanel.sector``), at most :data:`MAX_SPANS` of them."""
+    if panel.sector is None:
+        return []
+    name, centre, half = panel.sector
+    th = np.asarray(res.channel(name, 0), dtype=float)
+    inside = np.abs((th - centre + np.pi) % (2 * np.pi) - np.pi) <= half
+    change = np.flatnonzero(np.diff(inside.astype(np.int8))) + 1
+    starts = np.concatenate([[0] if inside[0] else [], change[inside[change]]]).astype(int)
+    ends = np.concatenate([change[~inside[change]], [inside.size] if inside[-1] else []])
+    ends = ends.astype(int)
+    if starts.size > MAX_SPANS:
+        return []
+    return [(float(t[a]), float(t[b - 1])) for a, b in zip(starts, ends, strict=True)]
 
 
 def _trajectory_figure(page: _Page, ex: Any) -> tuple[dict[str, Any], int]:
@@ -527,6 +549,21 @@ def _trajectory_figure(page: _Page, ex: Any) -> tuple[dict[str, Any], int]:
                     },
                 }
             )
+        for x0, x1 in _sector_spans(res, p, t):
+            layout["shapes"].append(
+                {
+                    "type": "rect",
+                    "xref": "x",
+                    "x0": x0,
+                    "x1": x1,
+                    "yref": f"{yn} domain",
+                    "y0": 0,
+                    "y1": 1,
+                    "fillcolor": "rgba(255,0,0,0.12)",
+                    "line": {"width": 0},
+                    "layer": "below",
+                }
+            )
         for value, label in p.lines:
             layout["shapes"].append(
                 {
@@ -575,7 +612,7 @@ def _trajectory_figure(page: _Page, ex: Any) -> tuple[dict[str, Any], int]:
                 "y": 0.02,
                 "text": f"factual passes {label} at {tc:.4g} s",
                 "showarrow": False,
-                "xanchor": "left",
+                "xanchor": "left" if tc < 0.5 * (t0 + float(t[-1])) else "right",
                 "font": {"color": "red", "size": 10},
             }
         )
