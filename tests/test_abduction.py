@@ -214,8 +214,10 @@ def test_cli_explain_with_a_log_and_abduce(tmp_path, scenario, logged):
     res.frame(0).to_parquet(traj)
     scen = tmp_path / "short.toml"
     scen.write_text(_short_toml())
+    x = tmp_path / "x"
     r = CliRunner().invoke(
-        app, ["explain", str(scen), "--log", str(traj), "--samples", "2", "--json"]
+        app,
+        ["explain", str(scen), "--log", str(traj), "--samples", "2", "--json", "--out", str(x)],
     )
     assert r.exit_code == 0, r.output
     d = json.loads(r.stdout)
@@ -225,6 +227,18 @@ def test_cli_explain_with_a_log_and_abduce(tmp_path, scenario, logged):
     assert r.exit_code == 0, r.output
     assert (out / "estimate.json").exists() and (out / "hidden.csv").exists()
     assert (out / "fit.png").stat().st_size > 10_000
+    # both reports hold the estimate: its band, residuals and parameter table
+    from report_pages import embedded
+
+    page = embedded(x / "overheating" / "report.html")
+    assert page["kind"] == "log_explanation"
+    assert [f["id"] for f in page["figures"]] == ["fig-trajectories", "fig-estimate"]
+    params = [row[0] for row in page["tables"]["estimate-parameters"]["rows"]]
+    assert params == list(d["abduction"]["parameters"])
+    names = {t["name"] for t in page["figures"][1]["traces"]}
+    assert {"T_w estimate", "T_w 2.5 %", "T_w 97.5 %", "i residual"} <= names
+    page = embedded(out / "report.html")
+    assert page["kind"] == "estimate" and [f["id"] for f in page["figures"]] == ["fig-estimate"]
 
 
 def _short_toml() -> str:

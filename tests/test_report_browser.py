@@ -196,12 +196,19 @@ def test_each_figure_draws_the_traces_of_the_embedded_data(name, request):
 
 def test_the_attribution_bars_are_the_shapley_and_banzhaf_values(overdetermined, reports):
     a = reports["overdetermined"][0]
-    drawn = {t["name"]: t["y"] for t in _drawn(overdetermined.page, "fig-attribution")}
     from counterfault.report.attribution import display_scores
 
+    drawn = overdetermined.page.evaluate(
+        """() => document.getElementById('fig-attribution').data.map(
+            t => [t.name, t.meta, Array.from(t.x), Array.from(t.y)])"""
+    )
+    bars = {(name, score): (x, y) for name, score, x, y in drawn}
+    assert len(bars) == len(drawn) == 2 * len(display_scores(a))
     for s in display_scores(a):
-        assert drawn[f"Shapley {s}"] == pytest.approx([a.shapley[s][f] for f in a.faults])
-        assert drawn[f"Banzhaf {s}"] == pytest.approx([a.banzhaf[s][f] for f in a.faults])
+        for name, values in (("Shapley", a.shapley), ("Banzhaf", a.banzhaf)):
+            x, y = bars[(name, s)]
+            assert x == list(a.faults)
+            assert y == pytest.approx([values[s][f] for f in a.faults])
 
 
 def _cells(page, table_id: str) -> list[tuple[str, list[str]]]:

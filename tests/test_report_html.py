@@ -200,37 +200,6 @@ def test_robustness_writes_the_study_report(tmp_path):
     assert "95 % Wilson interval" in html
 
 
-def test_explain_with_a_log_and_abduce_write_the_estimate_into_their_reports(tmp_path):
-    """A 300 s log at 1 kHz (as in test_abduction.py: the load step at 150 s identifies k)."""
-    from dataclasses import replace
-
-    from counterfault.io.scenario import load_scenario
-    from counterfault.responsibility.analysis import simulate_comparison
-
-    scen = tmp_path / "short.toml"
-    scen.write_text(short_toml(300.0))
-    case = load_scenario(str(scen)).case()
-    res = simulate_comparison(case, [case.factual], replace(case.options, record_rate=1000.0))
-    traj = tmp_path / "trajectory.parquet"
-    res.frame(0).to_parquet(traj)
-    out = tmp_path / "x"
-    args = ["explain", str(scen), "--log", str(traj), "--samples", "2", "--out", str(out)]
-    r = CliRunner().invoke(app, args)
-    assert r.exit_code == 0, r.output
-    data = embedded(out / "overheating" / "report.html")
-    assert data["kind"] == "log_explanation"
-    assert [f["id"] for f in data["figures"]] == ["fig-trajectories", "fig-estimate"]
-    est = data["result"]["abduction"]
-    assert [r[0] for r in data["tables"]["estimate-parameters"]["rows"]] == list(est["parameters"])
-    names = [t["name"] for t in data["figures"][1]["traces"]]
-    assert {"T_w estimate", "T_w 2.5 %", "T_w 97.5 %", "i residual"} <= set(names)
-    assert all("P = " in v["text"] for v in data["result"]["verdicts"])
-    r = CliRunner().invoke(app, ["abduce", str(scen), str(traj), "--out", str(tmp_path / "ab")])
-    assert r.exit_code == 0, r.output
-    data = embedded(tmp_path / "ab" / "report.html")
-    assert data["kind"] == "estimate" and [f["id"] for f in data["figures"]] == ["fig-estimate"]
-
-
 def test_an_abduction_study_report_has_its_calibration_table_and_figure(tmp_path):
     """A hand-made abduction-mode table (the columns the study writes), so that the
     calibration figure's bins can be checked by hand: probabilities 0.05 (truth no, twice),

@@ -920,7 +920,9 @@ def _attribution_bars(a: Any, scs: list[str]) -> dict[str, Any]:
             data.append(
                 {
                     "type": "bar",
-                    "name": f"{name} {s}",
+                    "name": name,
+                    "meta": s,  # the score (a test reads it back)
+                    "hovertemplate": f"{name} of {s}: %{{y:.4g}}<extra>%{{x}}</extra>",
                     "legendgroup": name,
                     "showlegend": k == 0,
                     "x": list(a.faults),
