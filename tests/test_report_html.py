@@ -238,3 +238,41 @@ def test_an_abduction_study_report_has_its_calibration_table_and_figure(tmp_path
     cal = dict(data["tables"]["study-calibration"]["rows"])
     assert cal["verdicts"] == "8" and cal["misses"] == "1"
     assert len(data["tables"]["study-runs"]["rows"]) == n
+
+
+def test_an_attribution_report_holds_its_tables_and_its_windows(tmp_path):
+    """The attribution of the overdetermined scenario cut to 4 s (nothing overheats: the
+    tables and bars are what matter here), with a hand-made point of no return and attribution
+    over two windows in place of ``--windows`` (a minute of simulation)."""
+    from dataclasses import replace
+
+    from counterfault.attribution.analysis import attribute
+    from counterfault.attribution.coalitions import AttributionSetup
+    from counterfault.attribution.windows import RemovalTime, TimeAttribution
+    from counterfault.io.builtin import builtin_path
+    from counterfault.io.scenario import load_scenario
+    from counterfault.report.attribution import markdown_tables
+
+    text = builtin_path("overdetermined").read_text()
+    text = re.sub(r"(?m)^duration = .*$", "duration = 4.0", text)
+    text = re.sub(r"(?m)^time = 600.0.*$", "time = 2.0", text)
+    scen = tmp_path / "od.toml"
+    scen.write_text(text)
+    sc = load_scenario(str(scen))
+    a = attribute(AttributionSetup.from_scenario(sc))
+    shares = ({"FEF1": 0.25, "FMF1": 0.5}, {"FEF1": 1.0, "FMF1": -0.125})
+    ot = TimeAttribution("max_Tw_C", ("FEF1", "FMF1"), (0.0, 2.0, 4.0), (1, 2, 3), shares, 8, 0.1)
+    rt = RemovalTime(("FEF1", "FMF1"), "winding_overheat", 1.5, 1.75, True, 3, 12)
+    a = replace(a, removal_times={("FEF1+FMF1", "winding_overheat"): rt}, over_time=ot)
+    data = embedded(write_report(a, tmp_path / "r.html", case=sc.case()))
+    assert data["kind"] == "attribution"
+    for what, _, rows in markdown_tables(a):
+        assert data["tables"][f"attr-{what}"]["rows"] == rows
+    assert {"attr-removal_times", "attr-over_time"} <= set(data["tables"])
+    figs = {f["id"]: f for f in data["figures"]}
+    assert set(figs) == {"fig-attribution", "fig-windows"}
+    bars = {t["name"]: t["y"] for t in figs["fig-windows"]["data"] if t["type"] == "bar"}
+    assert bars == {"FEF1 share": [0.25, 1.0], "FMF1 share": [0.5, -0.125]}
+    accrued = {t["name"]: t["y"] for t in figs["fig-windows"]["data"] if t["type"] == "scatter"}
+    assert accrued == {"FEF1 accrued": [0.0, 0.25, 1.25], "FMF1 accrued": [0.0, 0.5, 0.375]}
+    assert [s["x0"] for s in figs["fig-windows"]["layout"]["shapes"]] == [1.5]
