@@ -28,6 +28,7 @@ import math
 import shlex
 import subprocess
 import sys
+from collections.abc import Sequence
 from datetime import datetime, timezone
 from functools import lru_cache
 from pathlib import Path
@@ -298,7 +299,7 @@ def _case_section(
     dt: float | None = None,
     seed: int | None = None,
     nominal: Any = None,
-    extra: list[tuple[str, str]] = (),  # type: ignore[assignment]
+    extra: Sequence[tuple[str, str]] = (),
 ) -> None:
     blocks = page.section("case", "The case")
     rows = [("scenario", name)]
@@ -384,10 +385,18 @@ def _explanation_page(page: _Page, ex: Any, case: Any, verdicts: Any = None) -> 
     page.title = f"{ex.scenario}: counterfactual fault removal"
     page.subtitle = f"{len(ex.branches)} worlds, dt = {ex.dt:g} s; scores: {ex.symptom_set.note}"
     page.result = page.result or ex.to_dict()
-    if case is not None:
-        _case_from(page, ex.scenario, case)
-    else:
-        _case_section(page, ex.scenario, res.plant, res.worlds[0], res.duration, res.dt, None, None)
+    # the worlds as simulated (a --dt override, an estimated factual world), the seed and the
+    # nominal parameters (for relative fault sizes) from the case
+    _case_section(
+        page,
+        ex.scenario,
+        res.plant,
+        res.worlds[0],
+        res.duration,
+        res.dt,
+        case.seed if case is not None else None,
+        case.nominal if case is not None else None,
+    )
     blocks = page.section("verdicts", "Verdicts")
     items = []
     if verdicts is None:
