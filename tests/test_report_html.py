@@ -8,6 +8,7 @@ on the duration); the long pyramid is a synthetic 1200 s trace at 1 kHz.
 
 from __future__ import annotations
 
+import json
 import re
 
 import numpy as np
@@ -184,6 +185,12 @@ def test_a_report_that_cannot_be_written_is_an_error_after_the_other_outputs(
     assert f"error: {blocked}: Is a directory" in " ".join(r.output.split())
     assert "Traceback" not in r.output
     assert (blocked.parent / "table.md").exists() and (blocked.parent / "figure.png").exists()
+    # with --json the whole JSON object comes first, then the error
+    r = CliRunner().invoke(
+        app, ["explain", str(short_scenario), "--json", "--out", str(tmp_path / "o")]
+    )
+    assert r.exit_code == 2 and json.loads(r.stdout)["scenario"] == "overheating"
+    assert f"error: {blocked}: Is a directory" in " ".join(r.stderr.split())
 
 
 def test_robustness_writes_the_study_report(tmp_path):

@@ -143,6 +143,13 @@ def _html_report(result: Any, path: Path, sc: Any, quiet: bool = False) -> None:
         out.print(f"  wrote {path}")
 
 
+def _write_reports(pending: list[Any]) -> None:
+    """Write the reports the command deferred until every other output (stdout's JSON too)."""
+    with _user_errors():
+        for write in pending:
+            write()
+
+
 class Fmt(str, Enum):
     csv = "csv"
     parquet = "parquet"
@@ -272,8 +279,10 @@ def graph(
 
 
 def _explain_and_report(
-    sc, out_dir: Path | None, as_json: bool, dt: float | None, html: bool = True
+    sc, out_dir: Path | None, as_json: bool, dt: float | None, pending: list | None = None
 ) -> dict[str, Any]:
+    """Explain, print, write into ``out_dir``; the HTML report is appended to ``pending``
+    (None: no report) for :func:`_write_reports`."""
     from counterfault.report.figures import comparison_figure
     from counterfault.report.tables import rich_tables, write_all
     from counterfault.responsibility.analysis import explain
@@ -297,8 +306,9 @@ def _explain_and_report(
         out.print(f"[dim]{len(ex.branches)} worlds simulated in {wall:.2f} s wall[/]")
         for p in written:
             out.print(f"  wrote {p}")
-    if out_dir is not None and html:
-        _html_report(ex, _inside(out_dir, sc.name) / "report.html", sc, as_json)
+    if out_dir is not None and pending is not None:
+        path = _inside(out_dir, sc.name) / "report.html"
+        pending.append(lambda: _html_report(ex, path, sc, as_json))
     return ex.to_dict() | {"wall_seconds": wall}
 
 
@@ -336,6 +346,7 @@ def explain(
     estimated from the measured log, and each verdict gains a probability over the estimate.
     """
     _check_out(out_dir)
+    pending: list[Any] | None = [] if html else None
     with _user_errors():
         sc = _load(scenario)
         if sc.analysis is None:
@@ -346,14 +357,15 @@ def explain(
             if dt is not None:
                 raise ValueError("--dt cannot be combined with --log (the log fixes the run)")
             result = _explain_log_and_report(
-                sc, log, columns, samples, out_dir, as_json, healthy_log, html
+                sc, log, columns, samples, out_dir, as_json, healthy_log, pending
             )
         elif columns is not None or healthy_log is not None:
             raise ValueError("--columns and --healthy-log need --log")
         else:
-            result = _explain_and_report(sc, out_dir, as_json, dt, html)
+            result = _explain_and_report(sc, out_dir, as_json, dt, pending)
     if as_json:
         print(_dumps(result))
+    _write_reports(pending or [])
 
 
 def _read_log(sc, log: Path, columns: Path | None):
@@ -369,7 +381,7 @@ def _abduction_options(sc) -> dict[str, Any]:
 
 
 def _explain_log_and_report(
-    sc, log, columns, samples, out_dir, as_json, healthy_log=None, html=True
+    sc, log, columns, samples, out_dir, as_json, healthy_log=None, pending=None
 ) -> dict[str, Any]:
     from counterfault.abduction.counterfactual import explain_log
     from counterfault.abduction.estimate import abduce
@@ -414,8 +426,8 @@ def _explain_log_and_report(
         )
         for p in written:
             out.print(f"  wrote {p}")
-    if out_dir is not None and html:
-        _html_report(ex, out_dir / sc.name / "report.html", sc, as_json)
+    if out_dir is not None and pending is not None:
+        pending.append(lambda: _html_report(ex, out_dir / sc.name / "report.html", sc, as_json))
     return result
 
 
@@ -483,11 +495,13 @@ def reproduce(
     names = ["angle-ripple", "overheating"] if experiment is Experiment.all else [experiment.value]
     results = []
     _check_out(out_dir)
+    pending: list[Any] | None = [] if html else None
     with _user_errors():
         for n in names:
-            results.append(_explain_and_report(_load(n), out_dir, as_json, dt, html))
+            results.append(_explain_and_report(_load(n), out_dir, as_json, dt, pending))
     if as_json:
         print(_dumps(results[0] if len(results) == 1 else {"experiments": results}))
+    _write_reports(pending or [])
 
 
 class Definition(str, Enum):
@@ -524,6 +538,7 @@ def attribute(
     from counterfault.report.attribution import command
 
     _check_out(out_dir)
+    pending: list[Any] = []
     with _user_errors():
         sc = _load(scenario)
         d = _inside(out_dir, sc.name) if out_dir is not None else None
@@ -537,12 +552,13 @@ def attribute(
             definition=definition.value,
             console=out,
             progress=_progress,
-            then=(lambda a: _html_report(a, d / "report.html", sc, as_json))
-            if d is not None and html
-            else None,
+            then=pending.append if d is not None and html else None,
         )
     if as_json:
         print(_dumps(result))
+    if pending:  # the attribution, kept by `then`
+        assert d is not None
+        _write_reports([lambda: _html_report(pending[0], d / "report.html", sc, as_json)])
 
 
 class Mode(str, Enum):

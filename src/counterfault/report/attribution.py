@@ -558,8 +558,8 @@ def command(
     scenario's own folder); returns the JSON object.
 
     ``progress(label)`` is a context manager yielding a progress callback (the CLI's bar);
-    ``then(attribution)``, if given, runs last, after every output (the CLI writes the HTML
-    report there).
+    ``then(attribution)``, if given, runs last, after every output written here (the CLI
+    keeps the attribution for its HTML report).
     """
     import time
 
