@@ -278,3 +278,21 @@ def test_a_drag_zoom_switches_to_a_finer_level_within_the_point_budget(overheati
     for first, last in drawn:  # the slice covers the zoom, and not much more
         assert first <= lo and last >= hi and last - first < 1.2 * (hi - lo) + 1.0
     assert overheating.console == [] and overheating.errors == []
+
+
+def test_a_page_without_its_plotly_js_says_so_and_sets_the_error_flag(browser, reports, tmp_path):
+    """What the checks above would meet on a broken report: the ready flag is ``error``, the
+    reason is on the page for people, and the console has an error."""
+    from plotly.offline import get_plotlyjs
+
+    html = reports["overheating"][1].read_text(encoding="utf-8")
+    assert html.count(get_plotlyjs()) == 1
+    broken = tmp_path / "broken.html"
+    broken.write_text(html.replace(get_plotlyjs(), ""), encoding="utf-8")
+    o = _open(browser, broken, tmp_path / "broken.png")
+    try:
+        assert o.page.evaluate("document.body.dataset.ready") == "error"
+        assert "plotly.js" in o.page.locator("#cf-error").inner_text()
+        assert [t for t, _ in o.console] == ["error"] and o.requests == []
+    finally:
+        o.page.context.close()

@@ -7,7 +7,16 @@
   function fail(err) {
     body.dataset.ready = "error";
     body.dataset.error = String(err && err.stack ? err.stack : err);
+    var note = document.createElement("p");  // for people: the tables above still hold
+    note.id = "cf-error";
+    note.textContent = "The figures could not be drawn: " + String(err);
+    body.insertBefore(note, body.firstChild);
     console.error("counterfault report: " + String(err));
+  }
+  if (typeof DecompressionStream === "undefined" || typeof Plotly === "undefined") {
+    fail("this browser cannot draw the report: it needs DecompressionStream (Chrome 80,"
+      + " Firefox 113, Safari 16.4 or later) and the inlined plotly.js");
+    return;
   }
   var DATA;
   try {
