@@ -7,8 +7,10 @@ the one ``--report`` names, e.g. out/reproduce/overheating/report.html), then op
 it ``--opens`` times in Debian's chromium (headless, Playwright, offline) and prints the file
 size, the time from navigation to the page's ready flag (median, min, max; each open in a
 fresh page of one browser) and where it goes: until report.js starts (the HTML parsed and
-plotly.js evaluated) and from there until every figure is drawn.  The load average is
-printed too: on a shared machine the times scale with it.  ``--plotly-js FILE`` swaps the
+plotly.js evaluated) and from there until every figure is drawn, and the CPU time the page's
+renderer process spent until ready (Chrome DevTools' ``Performance.getMetrics``
+``ProcessTime``; its main thread's ``ThreadTime``), which a loaded machine does not inflate
+the way it does wall time.  The load average is printed too.  ``--plotly-js FILE`` swaps the
 inlined plotly.js for another build of it (to measure a partial bundle such as npm's
 plotly.js-basic-dist-min of the same version; the report does not ship one).
 """
@@ -70,16 +72,27 @@ def main() -> None:
         path.write_text(text.replace(get_plotlyjs(), a.plotly_js.read_text()), encoding="utf-8")
         print(f"plotly.js swapped for {a.plotly_js}")
     print(f"size {path.stat().st_size / 1e6:.2f} MB ({path.stat().st_size} bytes)")
-    ready, script, drawn = [], [], []
+    ready, script, drawn, cpu, main = [], [], [], [], []
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=shutil.which("chromium"), args=ARGS)
         ctx = b.new_context(offline=True, viewport={"width": 1280, "height": 900})
         for k in range(a.opens):
             page = ctx.new_page()
+            cdp = ctx.new_cdp_session(page)
+            cdp.send("Performance.enable")
+
+            def metrics(cdp=cdp) -> dict[str, float]:
+                got = cdp.send("Performance.getMetrics")["metrics"]
+                return {m["name"]: m["value"] for m in got}
+
+            m0 = metrics()
             s = time.perf_counter()
             page.goto(path.as_uri())
             page.wait_for_function("document.body.dataset.ready !== '0'", timeout=120_000)
             ready.append(time.perf_counter() - s)
+            m1 = metrics()
+            cpu.append(m1["ProcessTime"] - m0["ProcessTime"])
+            main.append(m1["ThreadTime"] - m0["ThreadTime"])
             assert page.evaluate("document.body.dataset.ready") == "1"
             tm = page.evaluate("window.cfReport.timing")
             script.append(tm["script"] / 1e3)
@@ -95,6 +108,7 @@ def main() -> None:
     print(f"ready after navigation: {fmt(ready)} over {a.opens} opens")
     print(f"  until report.js starts (HTML parsed, plotly.js evaluated): {fmt(script)}")
     print(f"  decoding and drawing every figure: {fmt(drawn)}")
+    print(f"renderer CPU until ready: {fmt(cpu)}; its main thread {fmt(main)}")
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
 
 
