@@ -277,13 +277,21 @@ def _build(page: _Page, result: Any, case: Any) -> None:
         _estimate_page(page, result, case)
     elif isinstance(result, Attribution):
         _attribution_page(page, result, case)
-    elif type(result).__name__ == "StudyResult" and hasattr(result, "table"):
+    elif _is_study(result):
         _study_page(page, result, case)
     else:
         raise TypeError(
             f"write_report: no report for a {type(result).__name__}; it takes an Explanation,"
             " a LogExplanation, an Estimate, an Attribution or a StudyResult"
         )
+
+
+def _is_study(result: Any) -> bool:
+    if type(result).__name__ != "StudyResult":  # the study code loads only for a study
+        return False
+    from counterfault.experiments.robustness.results import StudyResult
+
+    return isinstance(result, StudyResult)
 
 
 # ---------------------------------------------------------------------------------------------
