@@ -277,6 +277,13 @@ def test_a_drag_zoom_switches_to_a_finer_level_within_the_point_budget(overheati
     )
     for first, last in drawn:  # the slice covers the zoom, and not much more
         assert first <= lo and last >= hi and last - first < 1.2 * (hi - lo) + 1.0
+    # a double-click returns to the whole run, drawn as at first
+    page.mouse.dblclick(box["left"] + 0.5 * box["width"], y)
+    page.wait_for_function(
+        "document.getElementById('fig-trajectories').dataset.updates === '2'", timeout=30_000
+    )
+    again = page.evaluate("window.cfReport.state['fig-trajectories'].shown")
+    assert again == before
     assert overheating.console == [] and overheating.errors == []
 
 
