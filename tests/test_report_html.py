@@ -283,3 +283,24 @@ def test_an_attribution_report_holds_its_tables_and_its_windows(tmp_path):
     accrued = {t["name"]: t["y"] for t in figs["fig-windows"]["data"] if t["type"] == "scatter"}
     assert accrued == {"FEF1 accrued": [0.0, 0.25, 1.25], "FMF1 accrued": [0.0, 0.5, 0.375]}
     assert [s["x0"] for s in figs["fig-windows"]["layout"]["shapes"]] == [1.5]
+
+
+def test_figure_text_is_escaped_for_plotly_markup(short_explanation, tmp_path):
+    """plotly reads <b>, <br> and <a href> in names and labels: a world named with them is
+    shown as written (every ``name`` and ``text`` of a figure is escaped alike)."""
+    from dataclasses import replace
+
+    sc, ex = short_explanation
+    b = ex.branches[2]  # a removal world, drawn (not a negative control)
+    assert not b.negative_control
+    renamed = replace(
+        ex, branches=ex.branches[:2] + (replace(b, name="<b>x</b>"),) + ex.branches[3:]
+    )
+    res = ex.result
+    worlds = list(res.worlds)
+    worlds[res.index(b.name)] = replace(worlds[res.index(b.name)], name="<b>x</b>")
+    renamed = replace(renamed, result=replace(res, worlds=tuple(worlds)))
+    data = embedded(write_report(renamed, tmp_path / "r.html"))
+    names = [t["style"]["name"] for t in data["figures"][0]["traces"]]
+    assert "&lt;b&gt;x&lt;/b&gt;" in names and "<b>x</b>" not in names
+    assert data["tables"]["worlds-table"]["rows"][2][0] == "<b>x</b>"  # autoescaped in HTML

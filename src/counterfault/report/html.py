@@ -185,7 +185,7 @@ class _Page:
     def figure(
         self, blocks: list[dict[str, Any]], fig: dict[str, Any], height: int, caption: str = ""
     ) -> None:
-        self.figures.append(fig)
+        self.figures.append(_plotly_text(fig))
         blocks.append({"kind": "figure", "id": fig["id"], "height": height, "caption": caption})
 
     def render(self) -> str:
@@ -230,6 +230,21 @@ class _Page:
             plotly_js=Markup(plotly_js),
             report_js=Markup(report_js),
         )
+
+
+def _plotly_text(obj: Any, key: str = "") -> Any:
+    """``obj`` with every displayed string (``name``, ``text``) entity-escaped: plotly reads a
+    subset of HTML in them (``<b>``, ``<br>``, ``<a href>``), and a plant file's or a
+    scenario's words are shown as written, never as markup."""
+    from html import escape
+
+    if isinstance(obj, dict):
+        return {k: _plotly_text(v, k) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_plotly_text(v, key) for v in obj]
+    if isinstance(obj, str) and key in ("name", "text"):
+        return escape(obj, quote=False)
+    return obj
 
 
 def _script_json(obj: Any) -> str:
@@ -939,7 +954,7 @@ def _attribution_bars(a: Any, scs: list[str]) -> dict[str, Any]:
                     "type": "bar",
                     "name": name,
                     "meta": s,  # the score (a test reads it back)
-                    "hovertemplate": f"{name} of {s}: %{{y:.4g}}<extra>%{{x}}</extra>",
+                    "hovertemplate": f"{name}: %{{y:.4g}}<extra>%{{x}}</extra>",
                     "legendgroup": name,
                     "showlegend": k == 0,
                     "x": list(a.faults),
