@@ -462,13 +462,18 @@ def _explanation_page(page: _Page, ex: Any, case: Any, verdicts: Any = None) -> 
         )
         return
     fig, height = _trajectory_figure(page, ex)
+    shaded = any(s["type"] == "rect" for s in fig["layout"]["shapes"])
     page.figure(
         blocks,
         fig,
         height,
         "Drag to zoom (the time axis is shared), double-click to reset. Dashed red: limits;"
-        " shaded red: where the factual world's angle lies in the diagnostic sector;"
-        " dotted red: where the factual world passes a limit; dotted grey: fault onsets."
+        + (
+            " shaded red: where the factual world's angle lies in the diagnostic sector;"
+            if shaded
+            else ""
+        )
+        + " dotted red: where the factual world passes a limit; dotted grey: fault onsets."
         " Long runs are drawn from a min/max pyramid at the zoom's resolution (every peak kept).",
     )
 
