@@ -127,6 +127,29 @@ def _dumps(obj: Any) -> str:
     return to_json(obj)
 
 
+#: the --html/--no-html option of every command that writes --out
+HtmlOpt = Annotated[
+    bool, typer.Option("--html/--no-html", help="with --out: also write report.html (one file)")
+]
+
+
+def _html_report(result: Any, path: Path, sc: Any, quiet: bool = False) -> None:
+    """Write report.html, the last output: a failure is ``error: PATH: ...`` with exit code 2
+    (through :func:`_user_errors`), the other outputs stay written."""
+    from counterfault.report.html import write_report
+
+    write_report(result, path, case=sc.case(), description=sc.description)
+    if not quiet:
+        out.print(f"  wrote {path}")
+
+
+def _write_reports(pending: list[Any]) -> None:
+    """Write the reports the command deferred until every other output (stdout's JSON too)."""
+    with _user_errors():
+        for write in pending:
+            write()
+
+
 class Fmt(str, Enum):
     csv = "csv"
     parquet = "parquet"
@@ -257,8 +280,10 @@ def graph(
 
 
 def _explain_and_report(
-    sc, out_dir: Path | None, as_json: bool, dt: float | None
+    sc, out_dir: Path | None, as_json: bool, dt: float | None, pending: list | None = None
 ) -> dict[str, Any]:
+    """Explain, print, write into ``out_dir``; the HTML report is appended to ``pending``
+    (None: no report) for :func:`_write_reports`."""
     from counterfault.report.figures import comparison_figure
     from counterfault.report.tables import rich_tables, write_all
     from counterfault.responsibility.analysis import explain
@@ -282,6 +307,9 @@ def _explain_and_report(
         out.print(f"[dim]{len(ex.branches)} worlds simulated in {wall:.2f} s wall[/]")
         for p in written:
             out.print(f"  wrote {p}")
+    if out_dir is not None and pending is not None:
+        path = _inside(out_dir, sc.name) / "report.html"
+        pending.append(lambda: _html_report(ex, path, sc, as_json))
     return ex.to_dict() | {"wall_seconds": wall}
 
 
@@ -311,6 +339,7 @@ def explain(
         Path | None,
         typer.Option(help="log of the same test while healthy: the healthy-value prior"),
     ] = None,
+    html: HtmlOpt = True,
 ) -> None:
     """Counterfactual fault removal: table of scores, events and verdicts per symptom.
 
@@ -318,6 +347,7 @@ def explain(
     estimated from the measured log, and each verdict gains a probability over the estimate.
     """
     _check_out(out_dir)
+    pending: list[Any] | None = [] if html else None
     with _user_errors():
         sc = _load(scenario)
         if sc.analysis is None:
@@ -328,14 +358,15 @@ def explain(
             if dt is not None:
                 raise ValueError("--dt cannot be combined with --log (the log fixes the run)")
             result = _explain_log_and_report(
-                sc, log, columns, samples, out_dir, as_json, healthy_log
+                sc, log, columns, samples, out_dir, as_json, healthy_log, pending
             )
         elif columns is not None or healthy_log is not None:
             raise ValueError("--columns and --healthy-log need --log")
         else:
-            result = _explain_and_report(sc, out_dir, as_json, dt)
+            result = _explain_and_report(sc, out_dir, as_json, dt, pending)
     if as_json:
         print(_dumps(result))
+    _write_reports(pending or [])
 
 
 def _read_log(sc, log: Path, columns: Path | None):
@@ -351,7 +382,7 @@ def _abduction_options(sc) -> dict[str, Any]:
 
 
 def _explain_log_and_report(
-    sc, log, columns, samples, out_dir, as_json, healthy_log=None
+    sc, log, columns, samples, out_dir, as_json, healthy_log=None, pending=None
 ) -> dict[str, Any]:
     from counterfault.abduction.counterfactual import explain_log
     from counterfault.abduction.estimate import abduce
@@ -396,6 +427,8 @@ def _explain_log_and_report(
         )
         for p in written:
             out.print(f"  wrote {p}")
+    if out_dir is not None and pending is not None:
+        pending.append(lambda: _html_report(ex, out_dir / sc.name / "report.html", sc, as_json))
     return result
 
 
@@ -412,6 +445,7 @@ def abduce(
         Path | None,
         typer.Option(help="log of the same test while healthy: the healthy-value prior"),
     ] = None,
+    html: HtmlOpt = True,
 ) -> None:
     """Estimate the factual plant from a measured log: parameters, fault sizes, hidden T_w(t).
 
@@ -432,11 +466,14 @@ def abduce(
         written = write_estimate(est, out_dir)
     if as_json:
         print(_dumps(est.to_dict()))
-        return
-    for line in estimate_lines(est):
-        out.print(line, highlight=False)
-    for p in written:
-        out.print(f"  wrote {p}")
+    else:
+        for line in estimate_lines(est):
+            out.print(line, highlight=False)
+        for p in written:
+            out.print(f"  wrote {p}")
+    if html:
+        with _user_errors():
+            _html_report(est, out_dir / "report.html", sc, as_json)
 
 
 class Experiment(str, Enum):
@@ -453,16 +490,19 @@ def reproduce(
         bool, typer.Option("--json", help="print one JSON object on stdout")
     ] = False,
     dt: Annotated[float | None, typer.Option(help="override the RK4 step [s]")] = None,
+    html: HtmlOpt = True,
 ) -> None:
     """Reproduce the paper's experiments (Tables 1-2, Figures 2-3) from the built-in scenarios."""
     names = ["angle-ripple", "overheating"] if experiment is Experiment.all else [experiment.value]
     results = []
     _check_out(out_dir)
+    pending: list[Any] | None = [] if html else None
     with _user_errors():
         for n in names:
-            results.append(_explain_and_report(_load(n), out_dir, as_json, dt))
+            results.append(_explain_and_report(_load(n), out_dir, as_json, dt, pending))
     if as_json:
         print(_dumps(results[0] if len(results) == 1 else {"experiments": results}))
+    _write_reports(pending or [])
 
 
 class Definition(str, Enum):
@@ -493,26 +533,33 @@ def attribute(
         Definition, typer.Option(help="Halpern-Pearl definition of actual cause")
     ] = Definition.modified,
     dt: Annotated[float | None, typer.Option(help="override the RK4 step [s]")] = None,
+    html: HtmlOpt = True,
 ) -> None:
     """Who is responsible, how much, since when: all-subsets attribution and actual causes."""
     from counterfault.report.attribution import command
 
     _check_out(out_dir)
+    pending: list[Any] = []
     with _user_errors():
         sc = _load(scenario)
+        d = _inside(out_dir, sc.name) if out_dir is not None else None
         result = command(
             sc,
             faults=faults,
             windows=windows,
             as_json=as_json,
-            out_dir=_inside(out_dir, sc.name) if out_dir is not None else None,
+            out_dir=d,
             dt=dt,
             definition=definition.value,
             console=out,
             progress=_progress,
+            then=pending.append if d is not None and html else None,
         )
     if as_json:
         print(_dumps(result))
+    if pending:  # the attribution, kept by `then`
+        assert d is not None
+        _write_reports([lambda: _html_report(pending[0], d / "report.html", sc, as_json)])
 
 
 class Mode(str, Enum):
@@ -559,6 +606,7 @@ def robustness(
         bool, typer.Option("--json", help="print one JSON object on stdout")
     ] = False,
     parquet: Annotated[bool, typer.Option(help="also write runs.parquet at the end")] = False,
+    html: HtmlOpt = True,
 ) -> None:
     """Randomised-parameter robustness study: how often do the verdicts hold?"""
     from counterfault.experiments.robustness import run_study
@@ -584,6 +632,9 @@ def robustness(
             )
     if as_json:
         print(_dumps(res.to_dict()))
+        if out_dir is not None and html:
+            with _user_errors():
+                _html_report(res, out_dir / "report.html", sc, quiet=True)
         return
     # wrapped here, so that a rate and its interval stay on one line
     out.print(res.text(out.width), highlight=False, markup=False, soft_wrap=True)
@@ -593,6 +644,9 @@ def robustness(
         with _user_errors():
             fig = robustness_figure(res, out_dir / "robustness.png", sc.case())
         out.print(f"  wrote {out_dir / 'runs.csv'}, {out_dir / 'summary.json'}, {fig}")
+        if html:
+            with _user_errors():
+                _html_report(res, out_dir / "report.html", sc)
 
 
 @app.command()

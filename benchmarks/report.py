@@ -1,0 +1,116 @@
+"""Size and opening time of the overheating report (docs/report.md).
+
+    python benchmarks/report.py [--opens 5] [--keep PATH | --report PATH] [--screenshot PNG]
+
+Builds the report of ``counterfault reproduce overheating`` (the whole 1200 s run; or takes
+the one ``--report`` names, e.g. out/reproduce/overheating/report.html), then opens
+it ``--opens`` times in Debian's chromium (headless, Playwright, offline) and prints the file
+size, the time from navigation to the page's ready flag (median, min, max; each open in a
+fresh page of one browser) and where it goes: until report.js starts (the HTML parsed and
+plotly.js evaluated) and from there until every figure is drawn, and the CPU time the page's
+renderer process spent until ready (Chrome DevTools' ``Performance.getMetrics``
+``ProcessTime``; its main thread's ``ThreadTime``), which a loaded machine does not inflate
+the way it does wall time.  The load average is printed too.  ``--plotly-js FILE`` swaps the
+inlined plotly.js for another build of it (to measure a partial bundle such as npm's
+plotly.js-basic-dist-min of the same version; the report does not ship one).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--host-resolver-rules=MAP * ~NOTFOUND",
+]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--opens", type=int, default=5)
+    ap.add_argument("--keep", type=Path, help="write the report here (default: a temp file)")
+    ap.add_argument("--report", type=Path, help="open this report instead of building one")
+    ap.add_argument("--plotly-js", type=Path, help="measure with this plotly.js build inlined")
+    ap.add_argument("--screenshot", type=Path, help="save a screenshot of the first open")
+    a = ap.parse_args()
+
+    from playwright.sync_api import sync_playwright
+
+    from counterfault.io.scenario import load_scenario
+    from counterfault.report.html import write_report
+    from counterfault.responsibility.analysis import explain
+
+    if a.report is not None:
+        path = a.report.resolve()
+    else:
+        sc = load_scenario("overheating")
+        t0 = time.perf_counter()
+        ex = explain(sc)
+        t1 = time.perf_counter()
+        path = a.keep or Path(tempfile.mkdtemp()) / "report.html"
+        write_report(ex, path, case=sc.case(), description=sc.description)
+        t2 = time.perf_counter()
+        print(f"explain {t1 - t0:.1f} s, write_report {t2 - t1:.2f} s")
+    if a.plotly_js is not None:
+        from plotly.offline import get_plotlyjs
+
+        text = path.read_text(encoding="utf-8")
+        assert text.count(get_plotlyjs()) == 1, "the report does not inline this plotly.js"
+        path = Path(tempfile.mkdtemp()) / "swapped.html"
+        path.write_text(text.replace(get_plotlyjs(), a.plotly_js.read_text()), encoding="utf-8")
+        print(f"plotly.js swapped for {a.plotly_js}")
+    print(f"size {path.stat().st_size / 1e6:.2f} MB ({path.stat().st_size} bytes)")
+    ready, script, drawn, cpu, main = [], [], [], [], []
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=shutil.which("chromium"), args=ARGS)
+        ctx = b.new_context(offline=True, viewport={"width": 1280, "height": 900})
+        for k in range(a.opens):
+            page = ctx.new_page()
+            cdp = ctx.new_cdp_session(page)
+            cdp.send("Performance.enable")
+
+            def metrics(cdp=cdp) -> dict[str, float]:
+                got = cdp.send("Performance.getMetrics")["metrics"]
+                return {m["name"]: m["value"] for m in got}
+
+            m0 = metrics()
+            s = time.perf_counter()
+            page.goto(path.as_uri())
+            page.wait_for_function("document.body.dataset.ready !== '0'", timeout=120_000)
+            ready.append(time.perf_counter() - s)
+            m1 = metrics()
+            cpu.append(m1["ProcessTime"] - m0["ProcessTime"])
+            main.append(m1["ThreadTime"] - m0["ThreadTime"])
+            assert page.evaluate("document.body.dataset.ready") == "1"
+            tm = page.evaluate("window.cfReport.timing")
+            script.append(tm["script"] / 1e3)
+            drawn.append((tm["drawn"] - tm["script"]) / 1e3)
+            if k == 0 and a.screenshot is not None:
+                page.screenshot(path=str(a.screenshot), full_page=True)
+            page.close()
+        b.close()
+
+    def fmt(v: list[float]) -> str:
+        return f"median {statistics.median(v):.2f} s (min {min(v):.2f}, max {max(v):.2f})"
+
+    print(f"ready after navigation: {fmt(ready)} over {a.opens} opens")
+    print(f"  until report.js starts (HTML parsed, plotly.js evaluated): {fmt(script)}")
+    print(f"  decoding and drawing every figure: {fmt(drawn)}")
+    print(f"renderer CPU until ready: {fmt(cpu)}; its main thread {fmt(main)}")
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+
+
+if __name__ == "__main__":
+    main()
