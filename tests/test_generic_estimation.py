@@ -239,3 +239,34 @@ def test_a_plant_only_the_test_declares_estimates_and_explains_from_a_log(tmp_pa
     true = {(tuple(v.removed), v.symptom): v.necessary for v in explain(case).verdicts}
     got = {(tuple(p.verdict.removed), p.verdict.symptom): p.verdict.necessary for p in ex.verdicts}
     assert got == true
+
+
+def test_given_no_onset_then_the_onsets_are_estimated_with_their_sd(tank):
+    from counterfault.scm.interventions import Fault
+
+    case, log, _ = tank
+    # the analyst guesses the faults half their size and 300 s late
+    guess = replace(
+        case.factual,
+        faults=tuple(Fault(f.id, 0.5 * f.magnitude, 600.0) for f in case.factual.faults),
+    )
+    est = abduce(replace(case, factual=guess), log, fit_onsets=("F_L3", "F_C13"))
+    assert est.adequate, est.fit
+    for f in case.factual.faults:
+        fe = est.faults[f.id]
+        assert fe.onset is not None and fe.onset_sd is not None and fe.onset_sd > 0
+        # within two of its sd, or a tenth of a bin (the onset acts from the first step at
+        # or after it: below a step the cost is flat)
+        assert abs(fe.onset - f.start) <= max(2.0 * fe.onset_sd, 0.1), (f.id, fe)
+        assert abs(fe.magnitude - f.magnitude) <= 2.0 * fe.sd
+        assert est.to_dict()["faults"][f.id]["onset"] == fe.onset
+    # the posterior worlds act from the estimated onset
+    w = est.world()
+    assert {f.id: f.start for f in w.faults} == {
+        f.id: est.faults[f.id].onset for f in case.factual.faults
+    }
+    with pytest.raises(AbductionError, match="reduced model cannot estimate an onset"):
+        from counterfault.io.scenario import load_scenario as _ls
+
+        mc = _ls("overheating").case()
+        abduce(mc, log, fit_onsets=("FMF1",), method="reduced")

@@ -96,6 +96,7 @@ def abduce_problem(
     dt: float = 1e-4,
     method: str = "auto",
     max_iterations: int | None = None,
+    fit_onsets: tuple[str, ...] = (),
 ) -> Estimate:
     """Estimate the factual plant from ``log`` (see :class:`Problem` for the arguments).
 
@@ -103,7 +104,9 @@ def abduce_problem(
     quasi-static model; the motor's), ``"generic"`` the output-error fit of the plant's own
     mechanisms replayed from the log's commands (:mod:`counterfault.abduction.generic`; every
     plant), ``"auto"`` the reduced model where the plant has one and every candidate fault
-    acts over the whole log, else the generic estimator.
+    acts over the whole log, else the generic estimator.  ``fit_onsets``: candidate faults
+    whose onset is estimated too (the generic estimator; the template's start the first
+    guess).
     """
     if method not in METHODS:
         raise AbductionError(f"method must be one of {list(METHODS)}, got {method!r}")
@@ -123,6 +126,7 @@ def abduce_problem(
         seed,
         dt,
         max_iterations,
+        tuple(fit_onsets),
     )
     rm = reduced_model(plant)
     if method == "reduced" and rm is None:
@@ -130,7 +134,8 @@ def abduce_problem(
             f"plant {plant.name!r} has no reduced model for estimation (its"
             " estimation.reduced_model is not set); the generic estimator serves it"
         )
-    if method == "reduced" or (method == "auto" and rm is not None and not problem.timed):
+    simple = not problem.timed and not problem.fit_onsets
+    if method == "reduced" or (method == "auto" and rm is not None and simple):
         return _fit_reduced(problem, rm)
     from counterfault.abduction import generic
 
@@ -150,6 +155,11 @@ def _fit_reduced(problem: Problem, rm: ModuleType) -> Estimate:
 
     t_start = time.perf_counter()
     rm = reduced_model(plant)
+    if problem.fit_onsets:
+        raise AbductionError(
+            f"fit_onsets {list(problem.fit_onsets)}: the reduced model cannot estimate an onset"
+            " (method='generic' does)"
+        )
     for f in problem.timed:
         raise AbductionError(
             f"fault {f.id}: a candidate fault with a time window ({f.start:g} s to"

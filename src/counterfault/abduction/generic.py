@@ -44,6 +44,8 @@ from typing import Any
 import numpy as np
 
 from counterfault.abduction.problem import (
+    INITIAL,
+    ONSET,
     AbductionError,
     Estimate,
     FaultEstimate,
@@ -60,8 +62,9 @@ SEGMENT_BYTES = 256e6
 MAX_RECORD_RATE = 1000.0
 #: relative forward-difference step of a fitted coordinate
 FD_STEP = 1e-6
-#: the prefix of a fitted initial state in ``Estimate.names``
-INITIAL = "initial."
+#: an onset's finite-difference step, as a share of the bin width (a fault acts from the first
+#: step at or after its onset: the bin means move smoothly only over many steps)
+ONSET_STEP = 0.05
 
 
 @dataclass(frozen=True)
@@ -125,7 +128,7 @@ def _commands(problem: Problem) -> _Drive:
     for a in plant.actuators:
         v = profiles[a].values
         lim = float(np.max(np.abs(v))) * 2.0 + 1.0
-        ctrls.append(OpenLoop(voltage=profiles[a], u_max=lim, u_min=-lim))
+        ctrls.append(OpenLoop(command=profiles[a], u_max=lim, u_min=-lim))
     inputs = dict(problem.profiles)
     for name in plant.exogenous_inputs:
         if name in log.inputs:
@@ -278,7 +281,7 @@ class _Coords:
     """The fitted quantities: names, how each maps to a value, where it sits in a world."""
 
     names: tuple[str, ...]
-    kind: tuple[str, ...]  # "log" (a parameter), "linear" (a parameter), "fault", "initial"
+    kind: tuple[str, ...]  # "log", "linear" (parameters), "fault", "onset", "initial"
     x0: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
@@ -327,6 +330,15 @@ def _coords(problem: Problem, priors: Mapping[str, Prior]) -> _Coords:
             lo.append(0.0)
         hi.append(np.inf)
         scale.append(typ)
+    t_lo, t_hi = problem.t0, problem.t0 + problem.duration
+    for fid in problem.fit_onsets:
+        f = next(f for f in problem.template.faults if f.id == fid)
+        names.append(ONSET + fid)
+        kind.append("onset")
+        x0.append(min(max(float(f.start), t_lo + 1e-3 * (t_hi - t_lo)), t_hi))
+        lo.append(t_lo)
+        hi.append(t_hi)
+        scale.append(ONSET_STEP * problem.bin_width / FD_STEP)
     init = _default_initial(problem)
     for s in plant.estimation.initial:
         names.append(INITIAL + s)
@@ -378,7 +390,8 @@ def _world(
         m = v.get(f.id, f.magnitude)
         if plant.fault(f.id).sign != "any":
             m = max(m, 0.0)
-        faults.append(Fault(f.id, m, f.start, f.end))
+        start = min(max(v.get(ONSET + f.id, f.start), 0.0), f.end)
+        faults.append(Fault(f.id, m, start, f.end))
     initial = dict(tpl.initial) if tpl.initial else None
     fitted_init = {
         n[len(INITIAL) :]: v[n]
@@ -436,8 +449,12 @@ def fit(problem: Problem) -> Estimate:
     def clean(r: np.ndarray) -> np.ndarray:
         return np.where(np.isfinite(r), np.clip(r, -1e12, 1e12), 1e12)
 
+    onset_j = [j for j, k in enumerate(coords.kind) if k == "onset"]
+
     def steps(x: np.ndarray) -> np.ndarray:
-        return FD_STEP * np.maximum(np.abs(x), coords.scale)
+        h = FD_STEP * np.maximum(np.abs(x), coords.scale)
+        h[onset_j] = ONSET_STEP * problem.bin_width  # not relative to the time itself
+        return h
 
     cache: dict[bytes, np.ndarray] = {}
 
@@ -464,7 +481,7 @@ def fit(problem: Problem) -> Estimate:
         xs = [x]
         for j in range(len(x)):
             xj = x.copy()
-            # forward, or backward where the bound is near
+            # forward, or backward where the upper bound is near
             if xj[j] + h[j] > coords.upper[j]:
                 h[j] = -h[j]
             xj[j] += h[j]
@@ -479,6 +496,8 @@ def fit(problem: Problem) -> Estimate:
         return J
 
     x0 = np.clip(coords.x0, coords.lower, coords.upper)
+    if onset_j:
+        x0 = _onset_start(x0, coords, onset_j, simulate_set, prior_res, problem)
     bounded = bool(np.any(np.isfinite(coords.lower)) or np.any(np.isfinite(coords.upper)))
     sol = least_squares(
         resid,
@@ -569,7 +588,12 @@ def fit(problem: Problem) -> Estimate:
         active = not (by == "data" and abs(mag) < 2.0 * sd)
         if fd.sign != "any" and mag <= 0.0:
             active = False
-        faults[n] = FaultEstimate(n, mag, 0.0, mag, sd, by, active, None)
+        on = ONSET + n
+        onset = onset_sd = None
+        if on in coords.names:
+            jo = coords.names.index(on)
+            onset, onset_sd = float(x[jo]), float(sd_x[jo])
+        faults[n] = FaultEstimate(n, mag, 0.0, mag, sd, by, active, None, onset, onset_sd)
     notes = list(drive.notes) + _collinear_notes(coords, cov)
     return Estimate(
         plant=plant,
@@ -594,6 +618,31 @@ def fit(problem: Problem) -> Estimate:
         coords=dict(zip(coords.names, coords.kind, strict=True)),
         engine_calls=model.calls,
     )
+
+
+#: onsets tried per estimated onset before the local fit (the cost is far from quadratic in an
+#: onset: a start far from the truth would take the local fit hundreds of steps)
+ONSET_GRID = 24
+
+
+def _onset_start(x0, coords, onset_j, simulate_set, prior_res, problem) -> np.ndarray:
+    """Start values of the estimated onsets: each, in turn, the best of a grid over the log
+    (one batched engine call per onset), the others held."""
+    x = x0.copy()
+    t_lo, t_hi = problem.t0, problem.t0 + problem.duration
+    grid = t_lo + (t_hi - t_lo) * (np.arange(ONSET_GRID) + 0.5) / ONSET_GRID
+    for j in onset_j:
+        xs = []
+        for g in grid:
+            xg = x.copy()
+            xg[j] = g
+            xs.append(xg)
+        costs = [
+            float(np.sum(r**2) + np.sum(prior_res(xg) ** 2))
+            for r, xg in zip(simulate_set(xs), xs, strict=True)
+        ]
+        x[j] = grid[int(np.argmin(costs))]
+    return x
 
 
 def _collinear_notes(coords: _Coords, cov: np.ndarray) -> list[str]:

@@ -19,6 +19,11 @@ from counterfault.scm.interventions import Fault, World
 from counterfault.scm.model import Plant
 
 
+#: the prefix of a fitted initial state, and of a fitted fault onset, in ``Estimate.names``
+INITIAL = "initial."
+ONSET = "onset."
+
+
 class AbductionError(ValueError):
     """An estimate that cannot be made (no reduced model for the plant, too short a log)."""
 
@@ -72,9 +77,12 @@ class FaultEstimate:
     determined_by: str
     active: bool
     parameter: str | None
+    #: the estimated onset [s] and its sd (None: the onset was given, not estimated)
+    onset: float | None = None
+    onset_sd: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        d = {
             "effective": self.effective,
             "healthy": self.healthy,
             "magnitude": self.magnitude,
@@ -82,6 +90,9 @@ class FaultEstimate:
             "determined_by": self.determined_by,
             "active": self.active,
         }
+        if self.onset is not None:
+            d.update(onset=self.onset, onset_sd=self.onset_sd)
+        return d
 
 
 _HINT = ".to_frame(), .hidden_frame(), .to_dict(), .plot()"
@@ -238,14 +249,15 @@ class Estimate:
                 mag = fe.magnitude
             if rng is None and not fe.active:
                 mag = 0.0
-            faults.append(Fault(f.id, mag, f.start, f.end))
+            start = min(max(v.get(ONSET + f.id, f.start), 0.0), f.end)
+            faults.append(Fault(f.id, mag, start, f.end))
         for p in list(params):
             try:
                 self.plant.parameter(p).check(params[p])
             except ValueError:
                 params[p] = self.nominal[p]
         initial = dict(self.template.initial) if self.template.initial else None
-        fitted = {n[8:]: v[n] for n in self.names if n.startswith("initial.")}
+        fitted = {n[len(INITIAL) :]: v[n] for n in self.names if n.startswith(INITIAL)}
         if fitted:
             initial = {**(initial or {}), **fitted}
         return World(
@@ -477,8 +489,17 @@ class Problem:
     seed: int = 0
     dt: float = 1e-4
     max_iterations: int | None = None
+    #: candidate faults whose onset is estimated (the template's ``start`` the first guess)
+    fit_onsets: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "fit_onsets", tuple(self.fit_onsets))
+        cands = [f.id for f in self.template.faults]
+        bad = [f for f in self.fit_onsets if f not in cands]
+        if bad:
+            raise AbductionError(
+                f"fit_onsets: {bad} are not candidate faults (the candidates: {cands})"
+            )
         for p, v in self.tolerance_overrides.items():
             if p not in self.plant.parameter_names:
                 raise AbductionError(f"prior for unknown parameter {p!r}")
