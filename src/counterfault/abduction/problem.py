@@ -18,7 +18,6 @@ import numpy as np
 from counterfault.scm.interventions import Fault, World
 from counterfault.scm.model import Plant
 
-
 #: the prefix of a fitted initial state, and of a fitted fault onset, in ``Estimate.names``
 INITIAL = "initial."
 ONSET = "onset."
