@@ -139,7 +139,13 @@ def abduce_problem(
         return _fit_reduced(problem, rm)
     from counterfault.abduction import generic
 
-    return generic.fit(problem)
+    start = None
+    if rm is not None and simple:  # the fast path starts the generic fit near its optimum
+        try:
+            start = _fit_reduced(problem, rm)
+        except (AbductionError, ValueError):
+            start = None
+    return generic.fit(problem, start=start)
 
 
 def _fit_reduced(problem: Problem, rm: ModuleType) -> Estimate:

@@ -404,8 +404,29 @@ def _world(
     return w, v
 
 
-def fit(problem: Problem) -> Estimate:
-    """Estimate the factual plant of ``problem`` from its log (see the module docstring)."""
+def _start_from(coords: _Coords, x0: np.ndarray, start: Estimate, problem: Problem) -> np.ndarray:
+    """Start values from another estimate (the plant's reduced model: the fast path gives the
+    generic fit a start near its optimum).  Its effective values are split as this fit's
+    coordinates are: a parameter a fault shifts takes the fault's healthy value."""
+    x = x0.copy()
+    linked = {fe.parameter: fe for fe in start.faults.values() if fe.parameter is not None}
+    for j, (n, k) in enumerate(zip(coords.names, coords.kind, strict=True)):
+        if k == "log":
+            v = linked[n].healthy if n in linked else None
+            if v is None and n in start.parameters:
+                v = start.parameters[n].estimate
+            if v is not None and v > 0 and math.isfinite(v):
+                x[j] = math.log(v / problem.nominal[n])
+        elif k == "fault" and n in start.faults and start.faults[n].active:
+            m = start.faults[n].magnitude
+            if math.isfinite(m) and m > coords.lower[j]:
+                x[j] = m
+    return np.clip(x, coords.lower, coords.upper)
+
+
+def fit(problem: Problem, start: Estimate | None = None) -> Estimate:
+    """Estimate the factual plant of ``problem`` from its log (see the module docstring);
+    ``start``: an estimate whose values start the fit (the plant's reduced model's)."""
     from scipy.optimize import least_squares
 
     t_start = time.perf_counter()
@@ -496,6 +517,8 @@ def fit(problem: Problem) -> Estimate:
         return J
 
     x0 = np.clip(coords.x0, coords.lower, coords.upper)
+    if start is not None:
+        x0 = _start_from(coords, x0, start, problem)
     if onset_j:
         x0 = _onset_start(x0, coords, onset_j, simulate_set, prior_res, problem)
     bounded = bool(np.any(np.isfinite(coords.lower)) or np.any(np.isfinite(coords.upper)))
