@@ -270,3 +270,45 @@ def test_given_no_onset_then_the_onsets_are_estimated_with_their_sd(tank):
 
         mc = _ls("overheating").case()
         abduce(mc, log, fit_onsets=("FMF1",), method="reduced")
+
+
+@pytest.mark.slow
+def test_the_motor_through_the_generic_estimator_agrees_with_its_reduced_model():
+    """The 1200 s overheating log: T_w(t) within 0.3 K RMS of the reduced model's and of the
+    truth (1 s bins), and every verdict with its robust/fragile flag the same (issue 19)."""
+    from counterfault.abduction.counterfactual import explain_log
+
+    case = load_scenario("overheating").case()
+    res = simulate(
+        case.plant,
+        [case.factual],
+        controller=case.controller,
+        exogenous=case.exogenous,
+        options=replace(case.options, record_rate=1000.0),
+        sensors=case.sensors,
+        seeds=(case.seed,),
+        nominal=case.nominal,
+    )
+    log = Log.from_result(res, 0)
+    tw_true, t_rec = res.channel("T_w", 0).copy(), res.time
+    del res
+    red = abduce(case, log, method="reduced")
+    gen = abduce(case, log, method="generic")
+    assert gen.method == "generic" and gen.adequate, gen.fit
+    n = len(gen.hidden_t)
+    k = np.floor(t_rec / gen.bin_width).astype(np.int64)
+    ok = k < n
+    tb = np.bincount(k[ok], tw_true[ok], minlength=n) / np.bincount(k[ok], minlength=n)
+    a, b = red.hidden["T_w"][1], gen.hidden["T_w"][1]
+    assert np.sqrt(np.mean((b - tb) ** 2)) < 0.3
+    assert np.sqrt(np.mean((b - a) ** 2)) < 0.3
+    verdicts = []
+    for est in (red, gen):
+        ex = explain_log(case, log, estimate=est, samples=16, record_rate=None)
+        verdicts.append(
+            {
+                (v.verdict.removed, v.verdict.symptom): (v.verdict.necessary, v.robust)
+                for v in ex.verdicts
+            }
+        )
+    assert verdicts[0] == verdicts[1]
