@@ -472,8 +472,10 @@ class ControllerSpec(_Model):
         if out["command"] is None:
             out["command"] = self.voltage
         own = self.loops.get(actuator)
-        if own is not None:
-            out.update({k: getattr(own, k) for k in own.model_fields_set})
+        if own is not None:  # a field left out, or None (a copy's dump), is [controller]'s
+            out.update(
+                {k: getattr(own, k) for k in own.model_fields_set if getattr(own, k) is not None}
+            )
         return out
 
     def build(self, plant: Plant | None = None) -> Controller | tuple[Controller, ...]:
