@@ -312,3 +312,23 @@ def test_the_motor_through_the_generic_estimator_agrees_with_its_reduced_model()
             }
         )
     assert verdicts[0] == verdicts[1]
+
+
+@pytest.mark.parametrize(
+    "estimation, message",
+    [
+        ({"priors": {"m": 1.5}}, r"estimation.priors.m: a tolerance in \[0, 1\), got 1.5"),
+        ({"priors": {"mass": 0.1}}, r"estimation.priors: \['mass'\] are not names of mass_spring"),
+        ({"report": ["y"]}, r"estimation.report: \['y'\] are not names"),
+        ({"channels": []}, r"estimation.channels: at least one sensor"),
+        ({"log_inputs": ["G"]}, r"estimation.log_inputs: \['G'\]"),
+        ({"bins": 3}, r"estimation.bins: unknown field"),
+    ],
+)
+def test_a_bad_estimation_table_is_refused_with_its_field(estimation, message):
+    from counterfault.io.plantfile import PlantFileError, plant_from_data
+
+    data = tomllib.loads(MSD)
+    data["estimation"] = estimation
+    with pytest.raises(PlantFileError, match=message):
+        plant_from_data(data, "msd.toml")
