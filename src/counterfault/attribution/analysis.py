@@ -55,7 +55,7 @@ class Attribution:
     #: the words a sentence uses for each event (the plant's symptom set)
     event_words: Mapping[str, str] = field(default_factory=dict)
     #: the scores the tables and figures show, their short titles, the events' short titles
-    display: tuple[str, ...] = ()
+    shown_scores: tuple[str, ...] = ()
     short: Mapping[str, str] = field(default_factory=dict)
     event_short: Mapping[str, str] = field(default_factory=dict)
     #: the unit of each score the plant's symptom set titles (``max_Tw_C``: degC)
@@ -224,7 +224,7 @@ class Attribution:
     def _tables(self) -> list[Any]:
         from counterfault.display.text import Table, fmt_degree, fmt_number
 
-        scs = [s for s in self.display if s in self.shapley] or list(self.shapley)[:2]
+        scs = [s for s in self.shown_scores if s in self.shapley] or list(self.shapley)[:2]
         head = ["fault"] + [
             f"{k} {self.short.get(s, s)}" for s in scs for k in ("Shapley", "Banzhaf")
         ]
@@ -357,7 +357,7 @@ def attribute(
         over_time,
         time.perf_counter() - t0,
         event_words=dict(setup.plant.symptoms.event_words),
-        display=display,
+        shown_scores=display,
         short=_short_titles(setup, display),
         event_short=_event_short(setup),
         units=_units(setup),

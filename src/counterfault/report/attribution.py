@@ -20,7 +20,7 @@ MAX_TERMINAL_PAIRS = 10
 
 def display_scores(a: Attribution) -> list[str]:
     """The scores shown in tables and figures (the plant's symptom set chooses them)."""
-    return [s for s in a.display if s in a.shapley]
+    return [s for s in a.shown_scores if s in a.shapley]
 
 
 def _short(a: Attribution, score: str) -> str:
