@@ -167,6 +167,11 @@ class EstimationF(_M):
     initial: list[str] = Field(
         default_factory=list, description="states whose initial value is estimated"
     )
+    reduced_model: str | None = Field(
+        None,
+        description="a module with a hand-written reduced model (the fast path; see"
+        " counterfault.plants.dc_motor_abduction), imported when a log is estimated",
+    )
 
 
 class PlantF(_M):
@@ -384,6 +389,7 @@ def plant_from_data(data: Mapping[str, Any], source: str = "<plant>") -> Plant:
                 channels=None if e.channels is None else tuple(e.channels),
                 report=tuple(e.report),
                 initial=tuple(e.initial),
+                reduced_model=e.reduced_model,
             ),
         )
     except ValueError as exc:  # PlantError, a bad symptom declaration
