@@ -52,6 +52,7 @@ from counterfault.abduction.problem import (
     ParameterEstimate,
     Prior,
     Problem,
+    truncated_draw,
 )
 from counterfault.scm.interventions import Fault, World
 from counterfault.scm.model import Plant
@@ -565,7 +566,7 @@ def fit(problem: Problem, start: Estimate | None = None) -> Estimate:
     # per-channel fit, the model's bin means, hidden states and their band
     report = tuple(s for s in est_spec.report if s in plant.state_names)
     rng = np.random.default_rng(problem.seed)
-    draws = [rng.multivariate_normal(x, cov, method="eigh") for _ in range(problem.band_samples)]
+    draws = [truncated_draw(rng, x, cov, coords.lower) for _ in range(problem.band_samples)]
     draws = [np.clip(d, coords.lower, coords.upper) for d in draws]
     worlds = [_world(problem, coords, xi, f"b{j}")[0] for j, xi in enumerate([x] + draws)]
     try:

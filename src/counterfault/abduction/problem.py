@@ -216,7 +216,10 @@ class Estimate:
         if rng is None:
             v = self.values()
         else:
-            x = rng.multivariate_normal(self.x, self.cov, method="eigh")
+            if self.method == "generic":
+                x = self.draw(rng)
+            else:
+                x = rng.multivariate_normal(self.x, self.cov, method="eigh")
             v = self.values(x)
             for p, prior in self.priors.items():
                 if p not in self.names:
@@ -267,6 +270,50 @@ class Estimate:
             group=group,
             initial=initial,
         )
+
+    def draw(self, rng: np.random.Generator, tries: int = 100) -> np.ndarray:
+        """One posterior sample of the fitted coordinates: the Laplace posterior truncated
+        to the faults' signs (a non-negative fault drawn below 0 is drawn again, so that a
+        fault and the parameter it trades off with move together: clamping the fault alone
+        would move the effective value the data fixed).
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            The source of the draw.
+        tries : int, default 100
+            Draws before the last one is clamped to the signs instead.
+
+        Returns
+        -------
+        numpy.ndarray
+            A point in the fit's coordinates (as ``x``).
+
+        Examples
+        --------
+        >>> est.draw(np.random.default_rng(0)).shape == est.x.shape   # doctest: +SKIP
+        True
+        """
+        return truncated_draw(rng, self.x, self.cov, self.lower_bounds(), tries)
+
+    def lower_bounds(self) -> np.ndarray:
+        """The lower bound of each fitted coordinate: 0 for a fault that cannot be negative.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``-inf`` or 0 per name in ``names``.
+
+        Examples
+        --------
+        >>> est.lower_bounds()   # doctest: +SKIP
+        array([-inf, ..., 0.])
+        """
+        lo = np.full(len(self.names), -np.inf)
+        for j, n in enumerate(self.names):
+            if n in self.plant.fault_ids and self.plant.fault(n).sign != "any":
+                lo[j] = 0.0
+        return lo
 
     def to_dict(self) -> dict[str, Any]:
         """The estimate as ``estimate.json`` holds it.
@@ -448,6 +495,19 @@ class Estimate:
         df = pd.DataFrame(data)
         df.attrs["units"] = units
         return df
+
+
+def truncated_draw(
+    rng: np.random.Generator, mean: np.ndarray, cov: np.ndarray, lower: np.ndarray, tries: int = 100
+) -> np.ndarray:
+    """A draw of N(mean, cov) with every coordinate at or above ``lower`` (rejection; after
+    ``tries`` draws the last one clamped)."""
+    x = mean
+    for _ in range(max(1, tries)):
+        x = rng.multivariate_normal(mean, cov, method="eigh")
+        if np.all(x >= lower):
+            return x
+    return np.maximum(x, lower)
 
 
 def _sensor_table(plant: Plant, sensors: Any) -> tuple[dict[str, float], dict[str, float]]:
