@@ -26,6 +26,7 @@ from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 from counterfault.control.controller import Controller
+from counterfault.responsibility.errors import CaseError
 from counterfault.scm.interventions import World
 from counterfault.scm.model import Plant
 from counterfault.sensors.measurement import SensorConfig
@@ -34,9 +35,7 @@ from counterfault.sim.engine import Exogenous, SimOptions
 if TYPE_CHECKING:  # pragma: no cover
     from counterfault.responsibility.criteria import Criterion
 
-
-class CaseError(ValueError):
-    """A case that cannot be analysed; the message names the field (``removals[1][0]: ...``)."""
+__all__ = ["Case", "CaseError", "check_removal_sets"]
 
 
 @dataclass(frozen=True)

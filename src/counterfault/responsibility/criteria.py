@@ -3,7 +3,7 @@
 A criterion names a removal set of the case and an event the case scores; it holds in a
 comparison when the event happens in the factual world and not in the world without the set
 (paper eq. 19).  :func:`resolve_criteria` checks criteria against a case's removal sets and
-scored events and raises :class:`~counterfault.responsibility.case.CaseError` naming the
+scored events and raises :class:`~counterfault.responsibility.errors.CaseError` naming the
 criterion.
 """
 
@@ -13,7 +13,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from counterfault.responsibility.case import CaseError
+from counterfault.responsibility.errors import CaseError
 
 
 @dataclass(frozen=True)
