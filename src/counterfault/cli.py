@@ -137,7 +137,7 @@ def simulate(
     scenario: Annotated[str, typer.Argument(help="scenario TOML file or built-in name")],
     out_dir: Annotated[Path, typer.Option("--out", help="output folder")] = Path("out/simulate"),
     fmt: Annotated[Fmt, typer.Option("--format", help="trajectory file format")] = Fmt.csv,
-    duration: Annotated[float | None, typer.Option(help="override the duration [s]")] = None,
+    duration: Annotated[float | None, typer.Option(help=r"override the duration \[s]")] = None,
     figure: Annotated[bool, typer.Option(help="write figure.png")] = True,
     allow_unstable: Annotated[bool, typer.Option(help="run even beyond the dt bound")] = False,
 ) -> None:
@@ -287,7 +287,7 @@ def _explain_and_report(
 @app.command()
 def explain(
     scenario: Annotated[
-        str, typer.Argument(help="scenario TOML file (with [analysis]) or built-in name")
+        str, typer.Argument(help=r"scenario TOML file (with \[analysis]) or built-in name")
     ],
     out_dir: Annotated[
         Path | None, typer.Option("--out", help="write CSV, JSON, Markdown and figure here")
@@ -295,7 +295,7 @@ def explain(
     as_json: Annotated[
         bool, typer.Option("--json", help="print one JSON object on stdout")
     ] = False,
-    dt: Annotated[float | None, typer.Option(help="override the RK4 step [s]")] = None,
+    dt: Annotated[float | None, typer.Option(help=r"override the RK4 step \[s]")] = None,
     log: Annotated[
         Path | None,
         typer.Option(help="measured log (CSV/Parquet): estimate the factual plant from it first"),
@@ -451,7 +451,7 @@ def reproduce(
     as_json: Annotated[
         bool, typer.Option("--json", help="print one JSON object on stdout")
     ] = False,
-    dt: Annotated[float | None, typer.Option(help="override the RK4 step [s]")] = None,
+    dt: Annotated[float | None, typer.Option(help=r"override the RK4 step \[s]")] = None,
 ) -> None:
     """Reproduce the paper's experiments (Tables 1-2, Figures 2-3) from the built-in scenarios."""
     names = ["angle-ripple", "overheating"] if experiment is Experiment.all else [experiment.value]
@@ -473,7 +473,7 @@ class Definition(str, Enum):
 @app.command()
 def attribute(
     scenario: Annotated[
-        str, typer.Argument(help="scenario TOML file (with [analysis]) or built-in name")
+        str, typer.Argument(help=r"scenario TOML file (with \[analysis]) or built-in name")
     ],
     faults: Annotated[
         str | None,
@@ -491,7 +491,7 @@ def attribute(
     definition: Annotated[
         Definition, typer.Option(help="Halpern-Pearl definition of actual cause")
     ] = Definition.modified,
-    dt: Annotated[float | None, typer.Option(help="override the RK4 step [s]")] = None,
+    dt: Annotated[float | None, typer.Option(help=r"override the RK4 step \[s]")] = None,
 ) -> None:
     """Who is responsible, how much, since when: all-subsets attribution and actual causes."""
     from counterfault.report.attribution import command
