@@ -40,7 +40,8 @@ def test_readme_lists_each_builtin_scenario_once():
     from counterfault.experiments import builtin_names
 
     line = next(
-        ln for ln in (ROOT / "README.md").read_text().splitlines()
+        ln
+        for ln in (ROOT / "README.md").read_text().splitlines()
         if ln.startswith("counterfault scenarios ") and "# built-in:" in ln
     )
     listed = [s.strip() for s in line.split("# built-in:")[1].split(",")]

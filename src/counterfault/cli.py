@@ -595,10 +595,28 @@ def robustness(
 
 
 @app.command()
-def plants() -> None:
-    """List the built-in plants (a scenario names one with plant = "NAME", or a plant file)."""
+def plants(
+    show: Annotated[
+        str | None, typer.Option(help="print this built-in plant's complete plant file (TOML)")
+    ] = None,
+) -> None:
+    """List the built-in plants (a scenario names one with plant = "NAME", or a plant file;
+    copy one with --show NAME > my_plant.toml and edit it)."""
     from counterfault.io.plantfile import builtin_plants
 
+    if show is not None:
+        from counterfault.io.builtin import builtin_plant_file
+
+        if show not in builtin_plants():
+            _fail(f"no built-in plant {show!r}; built-in: {sorted(builtin_plants())}")
+        p = builtin_plant_file(show)
+        if p is None:  # an installation without the motor's file
+            _fail(
+                f"{show} is declared in Python (counterfault.plants.{show}); its plant file is"
+                f" examples/plants/{show}.toml of the source distribution"
+            )
+        sys.stdout.write(p.read_text())
+        return
     with _user_errors():
         for name, make in builtin_plants().items():
             p = make()

@@ -21,3 +21,23 @@ def builtin_path(name: str) -> Path | None:
     root = resources.files("counterfault") / _DIR
     cand = root / f"{name}.toml"
     return Path(str(cand)) if cand.is_file() else None
+
+
+def builtin_plant_file(name: str) -> Path | None:
+    """The complete plant file (TOML) of built-in plant ``name``, or None.
+
+    ``three_tank`` is a plant file (``counterfault/plants/three_tank.toml``).  ``dc_motor`` is
+    declared in Python (:mod:`counterfault.plants.dc_motor`); its equivalent plant file,
+    ``examples/plants/dc_motor.toml``, declares the same plant (tests/test_plants.py) and is
+    found in the package (a wheel carries it as ``counterfault/plants/dc_motor.toml``) or in
+    the source tree beside it.
+    """
+    if not name or "/" in name or "\\" in name or name.startswith("."):
+        return None
+    cand = Path(str(resources.files("counterfault") / "plants" / f"{name}.toml"))
+    if cand.is_file():
+        return cand
+    source_tree = Path(__file__).resolve().parents[3] / "examples" / "plants" / f"{name}.toml"
+    if name == "dc_motor" and source_tree.is_file():
+        return source_tree
+    return None
