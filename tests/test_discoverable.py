@@ -50,3 +50,73 @@ def test_plants_show_refuses_an_unknown_plant_naming_the_built_ins():
     assert r.exit_code == 2
     assert "no built-in plant 'four_tank'" in r.output and "three_tank" in r.output
     assert r.exception is None or isinstance(r.exception, SystemExit)
+
+
+# -- errors that say what is allowed ------------------------------------------------------------
+def _three_tank_data() -> dict:
+    import tomllib
+
+    from counterfault.experiments import builtin_path
+
+    return tomllib.loads(builtin_path("three-tank").read_text())
+
+
+def _scenario_error(data: dict) -> str:
+    from counterfault.io.scenario import ScenarioError, parse_scenario
+
+    with pytest.raises(ScenarioError) as exc:
+        parse_scenario(data, "my.toml")
+    return str(exc.value)
+
+
+def test_an_unknown_field_lists_the_fields_allowed_where_it_stands():
+    data = _three_tank_data()
+    data["controller"]["integrator0"] = 1e-5
+    data["faults"][0]["sign"] = "positive"
+    data["reference"] = {
+        "kind": "sum",
+        "terms": [{"kind": "step", "time": 1.0, "after": 0.5, "x": 1}],
+    }
+    msg = _scenario_error(data)
+    assert "controller.integrator0: unknown field (not allowed here; allowed: kind, kp, ki," in msg
+    assert "faults[0].sign: unknown field (not allowed here; allowed: id, magnitude," in msg
+    assert (
+        "reference.terms[0].x: unknown field (not allowed here; allowed: kind, time, after, before)"
+        in msg
+    )
+
+
+def test_an_unknown_field_that_belongs_to_a_section_below_says_where_it_goes():
+    data = _three_tank_data()
+    data["analysis"]["saturation_fraction"] = 0.9
+    data["record_rate"] = 10.0
+    msg = _scenario_error(data)
+    assert "saturation_fraction is a field of analysis.thresholds" in msg
+    assert "record_rate is a field of analysis or simulation" in msg
+
+
+def test_an_unknown_field_of_a_plant_file_lists_the_fields_allowed():
+    import tomllib
+    from importlib import resources
+
+    from counterfault.io.plantfile import PlantFileError, plant_from_data
+
+    text = (resources.files("counterfault") / "plants" / "three_tank.toml").read_text()
+    data = tomllib.loads(text)
+    data["loops"][0]["kp"] = 2.7
+    data["sensors"]["h1"]["offset"] = 0.0
+    with pytest.raises(PlantFileError) as exc:
+        plant_from_data(data, "tank.toml")
+    msg = str(exc.value)
+    assert "loops.0.kp: unknown field (not allowed here; allowed: actuator, sensor" in msg
+    assert "sensors.h1.offset: unknown field (not allowed here; allowed: signal, rate, sigma" in msg
+
+
+def test_a_record_rate_that_is_no_whole_number_of_steps_says_which_rates_are(tmp_path):
+    p = tmp_path / "tank.toml"
+    p.write_text('plant = "three_tank"\nduration = 10.0\ndt = 0.01\n')
+    r = runner.invoke(app, ["validate", str(p)])
+    assert r.exit_code == 2
+    out = " ".join(r.output.split())
+    assert "simulation.record_rate: the sampling period 1/1000 Hz is not a whole number" in out
+    assert "a rate of 1/(k dt) for a whole k is, e.g. 100 Hz (every 1 step)" in out

@@ -540,7 +540,7 @@ def test_bad_column_maps_are_refused_with_the_field(tmp_path):
     msg = str(exc.value)
     assert msg.startswith(f"{p}: invalid column map")
     assert "time.unit: Input should be 's', 'ms' or 'us' (got 'h')" in msg
-    assert "channels.i.gain: unknown field (not allowed here) (got 2)" in msg
+    assert "channels.i.gain: unknown field (not allowed here; allowed: column, unit" in msg
     p.write_text("[time\n")
     with pytest.raises(LogError, match="not valid TOML"):
         load_column_map(p)

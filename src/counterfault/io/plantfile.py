@@ -182,7 +182,11 @@ def _format(exc: ValidationError) -> str:
     lines = []
     for err in exc.errors():
         loc = ".".join(str(x) for x in err["loc"]) or "(top level)"
-        msg = "unknown field (not allowed here)" if err["type"] == "extra_forbidden" else err["msg"]
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            from counterfault.io.fields import unknown_field
+
+            msg = unknown_field(PlantF, tuple(err["loc"]))
         given = err.get("input")
         shown = "" if isinstance(given, dict) else f" (got {given!r})"
         lines.append(f"{loc}: {msg}{shown}")

@@ -722,7 +722,9 @@ def _format(exc: ValidationError, data: Any = None) -> str:
         loc = _path(tuple(err["loc"]), data)
         msg = err["msg"]
         if err["type"] == "extra_forbidden":
-            msg = "unknown field (not allowed here)"
+            from counterfault.io.fields import unknown_field
+
+            msg = unknown_field(Scenario, tuple(err["loc"]))
         if err["type"] == "value_error":
             msg = msg.removeprefix("Value error, ")
         given = err.get("input")

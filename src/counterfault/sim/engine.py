@@ -151,9 +151,11 @@ def _divisor(rate: float, dt: float, what: str) -> int:
         )
     d = int(round(ratio))
     if d < 1 or abs(ratio - d) > 1e-6 * ratio:
+        k = max(1, math.ceil(ratio))  # the nearest rate at or below the one asked for
         raise ValueError(
             f"{what}: the sampling period 1/{rate:g} Hz is not a whole number of steps of"
-            f" dt = {dt:g} s"
+            f" dt = {dt:g} s; a rate of 1/(k dt) for a whole k is, e.g. {1 / (k * dt):g} Hz"
+            f" (every {k} step{'s' if k > 1 else ''})"
         )
     return d
 
