@@ -96,8 +96,9 @@ def test_an_unknown_field_that_belongs_to_a_section_below_says_where_it_goes():
 
 
 def test_an_unknown_field_of_a_plant_file_lists_the_fields_allowed():
-    import tomllib
     from importlib import resources
+
+    import tomllib
 
     from counterfault.io.plantfile import PlantFileError, plant_from_data
 

@@ -214,8 +214,15 @@ def validate(
     with _user_errors():
         sc = _load(scenario)
         check_scenario(sc)
+    from counterfault.io.scenario import compares_nothing
+
     faults = ", ".join(f.id for f in sc.faults) or "none"
-    out.print(f"ok: {sc.name!r} ({sc.duration:g} s at dt = {sc.dt:g} s; faults: {faults})")
+    if sc.analysis is not None and compares_nothing(sc):
+        faults += " (a healthy run: explain, attribute and robustness need a fault to remove)"
+    out.print(
+        f"ok: {sc.name!r} ({sc.duration:g} s at dt = {sc.dt:g} s; faults: {faults})",
+        highlight=False,
+    )
 
 
 @app.command()

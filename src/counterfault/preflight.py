@@ -50,7 +50,9 @@ def check_scenario(scenario: Scenario) -> dict[str, int]:
     run(
         "simulate", "simulation.record_rate", worlds=[sc.factual_world(plant)], options=sc.options()
     )
-    if sc.analysis is not None:
+    from counterfault.io.scenario import compares_nothing
+
+    if sc.analysis is not None and not compares_nothing(sc):
         from counterfault.responsibility.worlds import comparison_worlds
 
         case = sc.case()

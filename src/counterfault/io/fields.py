@@ -96,45 +96,56 @@ def unknown_field(root: type[BaseModel], loc: tuple[str | int, ...]) -> str:
 
 
 # -- documentation ----------------------------------------------------------------------------
+def _is_profile_union(annotation: Any) -> bool:
+    """Several models told apart by their ``kind`` (a profile): documented by kind."""
+    ms = _models(annotation)
+    return len(ms) > 1 and all("kind" in m.model_fields for m in ms)
+
+
 def _type(annotation: Any) -> str:
     """A field's type in the words of a TOML file."""
     names = {float: "number", int: "integer", str: "text", bool: "true/false"}
+    if _is_profile_union(annotation):
+        return "profile"
     if get_origin(annotation) is Annotated:
         return _type(get_args(annotation)[0])
     if get_origin(annotation) in (Union, UnionType):
         parts = [_type(a) for a in get_args(annotation) if a is not type(None)]
-        kinds = [p for p in parts if p.startswith("profile")]
-        if len(kinds) > 1:  # the discriminated union of profiles
-            return "profile"
         return " or ".join(dict.fromkeys(parts))
     if get_origin(annotation) is Literal:
         return " / ".join(f'"{a}"' if isinstance(a, str) else str(a) for a in get_args(annotation))
     if get_origin(annotation) is list:
-        return f"list of {_type(get_args(annotation)[0])}"
+        inner = get_args(annotation)[0]
+        if _models(inner) and not _is_profile_union(inner):
+            return "list of sections"
+        return f"list of {_type(inner)}"
     if get_origin(annotation) is tuple:
         return "[" + ", ".join(_type(a) for a in get_args(annotation) if a is not Ellipsis) + "]"
     if get_origin(annotation) is dict:
         k, v = get_args(annotation)
+        if _models(v) and not _is_profile_union(v):
+            return "sections by name"
         return f"table {_type(k)} -> {_type(v)}"
     if isinstance(annotation, type) and issubclass(annotation, BaseModel):
-        kind = annotation.model_fields.get("kind")
-        if kind is not None and get_origin(kind.annotation) is Literal:
-            return f'profile "{get_args(kind.annotation)[0]}"'
-        return f"[{annotation.__name__}]"
+        return "section"
     return names.get(annotation, getattr(annotation, "__name__", str(annotation)))
 
 
 def _limits(info: FieldInfo) -> str:
-    words = {"gt": ">", "ge": ">=", "lt": "<", "le": "<=", "min_length": "at least"}
+    words = {"gt": ">", "ge": ">=", "lt": "<", "le": "<="}
     out = []
+    text = _members(info.annotation) == [str]
     for meta in info.metadata:
         for attr, sign in words.items():
             v = getattr(meta, attr, None)
             if v is not None:
-                if attr == "min_length":
-                    out.append(f"at least {v} item{'s' if v != 1 else ''}")
-                else:
-                    out.append(f"{sign} {v:g}" if isinstance(v, float) else f"{sign} {v}")
+                out.append(f"{sign} {v:g}" if isinstance(v, float) else f"{sign} {v}")
+        n = getattr(meta, "min_length", None)
+        if n is not None:
+            out.append("not empty" if text else f"at least {n}")
+        n = getattr(meta, "max_length", None)
+        if n is not None:
+            out.append(f"at most {n} character{'s' if n != 1 else ''}" if text else f"at most {n}")
     return ", ".join(out)
 
 
@@ -151,9 +162,13 @@ def _default(info: FieldInfo) -> str:
         return "none"
     if isinstance(v, BaseModel):
         kind = getattr(v, "kind", None)
-        if kind is not None and "value" in type(v).model_fields:
-            return f"{kind} {v.value:g}"  # type: ignore[attr-defined]
-        return "(its defaults)"
+        if (
+            kind is not None
+            and "value" in type(v).model_fields
+            and _is_profile_union(info.annotation)
+        ):
+            return f'{{ kind = "{kind}", value = {v.value:g} }}'  # type: ignore[attr-defined]
+        return "its fields' defaults"
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, float):
@@ -165,30 +180,36 @@ def _default(info: FieldInfo) -> str:
     return str(v)
 
 
-def field_rows(model: type[BaseModel], prefix: str = "") -> list[tuple[str, str, str, str, str]]:
-    """(field, type, default, limits, meaning) of every field of ``model``, and of the models
-    it holds (a section, a table of sections), depth first."""
+def field_rows(
+    model: type[BaseModel], prefix: str = "", notes: dict[str, str] | None = None
+) -> list[tuple[str, str, str, str, str]]:
+    """(field, type, default, limits, meaning) of every field of ``model`` and of the sections
+    it holds, depth first; the meaning is the field's description, else ``notes[field]``."""
+    notes = notes or {}
     rows: list[tuple[str, str, str, str, str]] = []
     for name, info in model.model_fields.items():
         path = f"{prefix}{name}"
-        desc = (info.description or "").replace("|", "/")
+        desc = info.description or notes.get(path, "")
         rows.append((path, _type(info.annotation), _default(info), _limits(info), desc))
-        subs = [m for m in _models(info.annotation) if "kind" not in m.model_fields]
-        if subs and len(_models(info.annotation)) == 1:
-            rows += field_rows(subs[0], f"{path}.")
+        if _is_profile_union(info.annotation):
             continue
         for m in _members(info.annotation):
             origin = get_origin(m)
-            inner = get_args(m)[-1] if origin in (dict, list) else None
-            sub = [x for x in _models(inner) if "kind" not in x.model_fields] if inner else []
-            if len(sub) == 1:
-                rows += field_rows(sub[0], f"{path}{'[i]' if origin is list else '.NAME'}.")
+            if isinstance(m, type) and issubclass(m, BaseModel):
+                rows += field_rows(m, f"{path}.", notes)
+            elif origin in (dict, list):
+                inner = get_args(m)[-1]
+                sub = _models(inner)
+                if len(sub) == 1:
+                    where = "[i]" if origin is list else ".NAME"
+                    rows += field_rows(sub[0], f"{path}{where}.", notes)
     return rows
 
 
-def markdown_table(model: type[BaseModel], prefix: str = "") -> str:
+def markdown_table(rows: list[tuple[str, str, str, str, str]]) -> str:
     """The Markdown table of :func:`field_rows`."""
     lines = ["| field | type | default | limits | meaning |", "|---|---|---|---|---|"]
-    for row in field_rows(model, prefix):
-        lines.append("| " + " | ".join(f"`{row[0]}`" if i == 0 else row[i] for i in range(5)) + " |")
+    for path, *rest in rows:
+        cells = [f"`{path}`"] + [c.replace("|", "/") for c in rest]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -638,6 +638,22 @@ def score_settings(scenario: Scenario, plant: Plant) -> Any:
         raise ScenarioError(f"analysis.{exc}") from None
 
 
+def compares_nothing(scenario: Scenario) -> bool:
+    """True for a scenario without faults whose removal rule (``each_active``,
+    ``all_subsets``) leaves no world to compare: a valid scenario (a healthy run, a reference
+    run) that ``simulate`` and ``validate`` serve and a command comparing worlds refuses."""
+    an = scenario.analysis
+    return not scenario.faults and (an is None or an.removals in ("each_active", "all_subsets"))
+
+
+#: What a command that compares worlds says of a scenario without faults.
+NEEDS_A_FAULT = (
+    "the scenario has no faults, so removing faults leaves no counterfactual world to compare;"
+    " this command compares worlds and needs at least one fault in [[faults]] (or explicit"
+    " analysis.removals); simulate and validate run a scenario without faults"
+)
+
+
 def build_case(scenario: Scenario, plant: Plant | None = None) -> Case:
     """The scenario's counterfactual comparison as a runtime :class:`Case`.
 
@@ -650,6 +666,8 @@ def build_case(scenario: Scenario, plant: Plant | None = None) -> Case:
             f"analysis: scenario {scenario.name!r} has no [analysis] section (which worlds to"
             " compare)"
         )
+    if compares_nothing(scenario):
+        raise ScenarioError(f"analysis.removals: {NEEDS_A_FAULT}")
     plant = plant or scenario.build_plant()
     factual, fixed = scenario._factual(plant)
     if plant.symptoms is None:
@@ -754,8 +772,10 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
         plant = sc.build_plant()
         sc.factual_world(plant)
         sc.exogenous().profiles(plant)  # every input has a valid profile
-        if sc.analysis is not None:
+        if sc.analysis is not None and not compares_nothing(sc):
             build_case(sc, plant)  # removal sets and criteria, checked by the domain
+        elif sc.analysis is not None:  # nothing to compare: its scores are still checked
+            score_settings(sc, plant)
         elif sc.robustness is not None and sc.robustness.criteria is not None:
             raise ScenarioError(
                 "robustness.criteria: the scenario has no [analysis] section to compare"
