@@ -121,3 +121,35 @@ def test_a_record_rate_that_is_no_whole_number_of_steps_says_which_rates_are(tmp
     out = " ".join(r.output.split())
     assert "simulation.record_rate: the sampling period 1/1000 Hz is not a whole number" in out
     assert "a rate of 1/(k dt) for a whole k is, e.g. 100 Hz (every 1 step)" in out
+
+
+# -- the documentation lists every field ------------------------------------------------------
+def test_every_field_has_a_meaning_and_the_docs_hold_the_current_field_tables():
+    from pathlib import Path
+
+    from counterfault.io.fielddocs import problems, stale
+
+    assert problems() == []
+    docs = Path(__file__).resolve().parents[1] / "docs"
+    assert stale(docs) == []
+    text = (docs / "scenarios.md").read_text()
+    for field in (
+        "`dt` | number | 0.0001 | >= 1e-07, <= 0.01",
+        "`simulation.record_rate`",
+        "`analysis.thresholds.saturation_fraction` | number | 0.98 | > 0, <= 1",
+        "`references` |",
+    ):
+        assert field in text, field
+    assert "`sensors.NAME.unit` | text | required" in (docs / "plants.md").read_text()
+
+
+def test_a_new_field_without_a_meaning_is_found(monkeypatch):
+    from counterfault.io import fielddocs
+
+    notes = dict(fielddocs.SCENARIO_NOTES)
+    del notes["edition"]
+    notes["no_such_field"] = "x"
+    monkeypatch.setattr(fielddocs, "SCENARIO_NOTES", notes)
+    found = fielddocs.problems()
+    assert "scenario field edition: no meaning (a description or a note)" in found
+    assert "scenario note no_such_field: no such field" in found
