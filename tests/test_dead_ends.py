@@ -64,3 +64,45 @@ def test_explicit_removals_of_a_scenario_without_faults_are_negative_controls(tm
     p.write_text(p.read_text().replace('removals = "all_subsets"', 'removals = [["F_L3"]]'))
     case = load_scenario(p).case()
     assert case.removals == (("F_L3",),) and not case.factual.faults
+
+
+# -- a study whose runs all failed ------------------------------------------------------------
+@pytest.fixture(scope="module")
+def failed_study():
+    """A finished two-run study of angle-ripple (1 s) whose rows are then marked failed, as a
+    study whose every drawn plant was refused would be."""
+    import dataclasses
+
+    from counterfault.experiments.robustness import run_study
+    from counterfault.io.scenario import load_scenario
+
+    sc = load_scenario("angle-ripple").model_copy(update={"duration": 1.0})
+    res = run_study(sc, 2, batch_size=2)
+    t = res.table.copy()
+    t["status"], t["reason"] = "error", "simulation refused: the state is not finite"
+    for c in t.columns:
+        if c == "success" or c.startswith("success["):
+            t[c] = False
+    return res, dataclasses.replace(res, table=t)
+
+
+def test_a_study_whose_runs_all_failed_says_so_and_prints_no_nan(failed_study):
+    ok, failed = failed_study
+    assert ok.finished == 2 and failed.finished == 0
+    text = failed.text(80)
+    assert "no run finished: all 2 runs failed" in " ".join(text.split())
+    assert "nan" not in text.lower()
+    assert "no run finished" not in ok.text(80)
+
+
+@pytest.mark.parametrize("json_flag", [[], ["--json"]])
+def test_robustness_exits_1_when_no_run_finished_and_0_otherwise(
+    failed_study, monkeypatch, json_flag
+):
+    import counterfault.experiments.robustness as rb
+
+    for res, code in zip(failed_study, (0, 1), strict=True):
+        monkeypatch.setattr(rb, "run_study", lambda *a, _r=res, **k: _r)
+        r = runner.invoke(app, ["robustness", "angle-ripple", "--runs", "2", *json_flag])
+        assert r.exit_code == code, r.output
+        assert "nan" not in r.output.lower().replace("nan_", "")

@@ -590,7 +590,7 @@ def robustness(
             )
     if as_json:
         print(_dumps(res.to_dict()))
-        return
+        raise typer.Exit(0 if res.finished else 1)  # no run finished: nothing was measured
     # wrapped here, so that a rate and its interval stay on one line
     out.print(res.text(out.width), highlight=False, markup=False, soft_wrap=True)
     if out_dir is not None:
@@ -599,6 +599,8 @@ def robustness(
         with _user_errors():
             fig = robustness_figure(res, out_dir / "robustness.png", sc.case())
         out.print(f"  wrote {out_dir / 'runs.csv'}, {out_dir / 'summary.json'}, {fig}")
+    if not res.finished:
+        raise typer.Exit(1)
 
 
 @app.command()

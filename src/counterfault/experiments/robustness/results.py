@@ -82,6 +82,12 @@ class StudyResult:
     def errors(self) -> int:
         return int((self.table["status"] == "error").sum())
 
+    @property
+    def finished(self) -> int:
+        """Runs that finished (their verdicts were compared); the others failed with a reason.
+        A study with none measured nothing: ``counterfault robustness`` exits with code 1."""
+        return self.runs - self.errors
+
     def criterion(self, c: Criterion) -> dict[str, Any]:
         k = int(self.table[f"success[{c.key}]"].sum())
         return {
@@ -170,7 +176,14 @@ class StudyResult:
         out.append(f"all criteria: {rate} {_keep(f'(95% CI {lo:.1%} - {hi:.1%})')}")
         if self.mode in ("mismatch", "abduction"):
             out.append("(success: the analyst's verdict agrees with the real motor's own worlds)")
-        if self.mode == "abduction":
+        if not self.finished:
+            out.append(
+                f"no run finished: all {self.runs} runs failed (reasons below), so the rates"
+                " above count no verdict; nothing can be concluded from this study"
+            )
+        elif self.mode == "abduction" and not self.calibration()["verdicts"]:
+            out.append("verdict probabilities: none (no finished run scored a criterion)")
+        elif self.mode == "abduction":
             cal = self.calibration()
             a, b = cal["robust_agreement_ci95"]
             flagged = (
@@ -178,12 +191,21 @@ class StudyResult:
                 if cal["misses"]
                 else "no miss"
             )
+            robust = (
+                f"agreement among robust {cal['robust_agreement']:.1%}"
+                f" {_keep(f'(95% CI {a:.1%} - {b:.1%})')}"
+                if cal["robust_agreement"] == cal["robust_agreement"]  # not NaN: some robust
+                else "none robust"
+            )
+            tw = (
+                f"; T_w RMS error median {cal['Tw_rms_err_C_median']:.2f} degC,"
+                f" max {cal['Tw_rms_err_C_max']:.2f} degC"
+                if math.isfinite(cal["Tw_rms_err_C_median"])
+                else ""
+            )
             out.append(
                 f"verdict probabilities: fragile {cal['fragile_rate']:.1%} of"
-                f" {cal['verdicts']}, agreement among robust {cal['robust_agreement']:.1%}"
-                f" {_keep(f'(95% CI {a:.1%} - {b:.1%})')}, {flagged}, Brier {cal['brier']:.3f};"
-                f" T_w RMS error median {cal['Tw_rms_err_C_median']:.2f} degC,"
-                f" max {cal['Tw_rms_err_C_max']:.2f} degC"
+                f" {cal['verdicts']}, {robust}, {flagged}, Brier {cal['brier']:.3f}{tw}"
             )
         failed = self.failed
         if failed:
