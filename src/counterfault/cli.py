@@ -184,10 +184,12 @@ def simulate(
         else:
             path = out_dir / "trajectory.csv"
             df.to_csv(path, index=False)
+        from counterfault.report.tables import trajectory_units
+
         summary = res.summary(0) | {
             "scenario": sc.name,
             "wall_seconds": wall,
-            "units": "SI; temperatures in the trajectory in K",
+            "units": trajectory_units(plant, df.columns),  # the plant's own, per column
         }
         (out_dir / "summary.json").write_text(_dumps(summary) + "\n")
         written = [path, out_dir / "summary.json"]

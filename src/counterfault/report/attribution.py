@@ -161,149 +161,119 @@ def cause_lines(a: Attribution) -> list[str]:
     return out
 
 
-def rich_tables(a: Attribution) -> list[Table]:
-    """The terminal view: coalitions, values, interactions, causation (and windows)."""
-    from rich import box
-    from rich.table import Table as _Table
+def _edges(edges) -> list[str]:
+    """Window edges [s] with as many digits as it takes to tell them apart (0.2-0.4, not 0-0)."""
+    for digits in range(0, 7):
+        shown = [f"{e:.{digits}f}" for e in edges]
+        if len(set(shown)) == len(shown):
+            return shown
+    return [f"{e:g}" for e in edges]
 
-    def Table(*args, **kw):  # noqa: N802  (a table at least as wide as its title)
-        kw.setdefault("min_width", min(80, len(kw.get("title") or "") + 2))
-        return _Table(*args, **kw)
+
+def rich_tables(a: Attribution, width: int = 80) -> list[Table]:
+    """The terminal view: coalitions, values, interactions, causation (and windows), each
+    table in as many blocks as it takes to fit ``width`` columns (its first column repeated):
+    no number or header is cut off, at 80 columns as in a pipe."""
+    from counterfault.report.tables import fit_tables
 
     scs = display_scores(a)
     evs = a.table.event_names
-    tables = []
+    tables: list[Table] = []
     n = len(a.table.coalitions)
-    t = Table(
-        title=f"{a.scenario}: {n} coalition worlds (dt = {a.table.dt:g} s)",
-        box=box.SIMPLE_HEAD,
-        pad_edge=False,
-        caption=(
-            f"first {MAX_TERMINAL_ROWS} of {n}; all in coalitions.csv and --json"
-            if n > MAX_TERMINAL_ROWS
-            else None
-        ),
+    shown = a.table.coalitions[:MAX_TERMINAL_ROWS]
+    tables += fit_tables(
+        [("present", ["+".join(_ordered(a, c.present)) or "none" for c in shown])],
+        [(_short(a, s), "right", [_num(c.scores[s]) for c in shown]) for s in scs]
+        + [(_ev_short(a, e), "left", ["yes" if c.events[e] else "no" for c in shown]) for e in evs],
+        width,
+        f"{a.scenario}: {n} coalition worlds (dt = {a.table.dt:g} s)",
+        f"first {MAX_TERMINAL_ROWS} of {n}; all in coalitions.csv and --json"
+        if n > MAX_TERMINAL_ROWS
+        else None,
     )
-    t.add_column("present", no_wrap=True, max_width=30)
-    for s in scs:
-        t.add_column(_short(a, s), justify="right", no_wrap=True)
-    for e in evs:
-        t.add_column(_ev_short(a, e), no_wrap=True)
-    for c in a.table.coalitions[:MAX_TERMINAL_ROWS]:
-        name = "+".join(_ordered(a, c.present)) or "none"
-        cells = [name] + [_num(c.scores[s]) for s in scs]
-        cells += ["yes" if c.events[e] else "no" for e in evs]
-        t.add_row(*cells)
-    tables.append(t)
 
     main = scs[: 3 if len(scs) > 3 else len(scs)]
-    t = Table(
-        title="attribution of each score: Shapley (Sh) and Banzhaf (Bz)",
-        box=box.SIMPLE_HEAD,
-        pad_edge=False,
-        caption="Shapley values add up to v(all) - v(none)",
+    cols: list[tuple[str, str, list[str]]] = []
+    for s in main:
+        total = _num(a.table[a.faults].scores[s] - a.table[()].scores[s])
+        cols.append(
+            (f"Sh {_short(a, s)}", "right", [_num(a.shapley[s][f]) for f in a.faults] + [total])
+        )
+        cols.append(
+            (f"Bz {_short(a, s)}", "right", [_num(a.banzhaf[s][f]) for f in a.faults] + [""])
+        )
+    tables += fit_tables(
+        [("fault", [*a.faults, "all-none"])],
+        cols,
+        width,
+        "attribution of each score: Shapley (Sh) and Banzhaf (Bz)",
+        "Shapley values add up to v(all) - v(none)",
+        row_styles=[None] * len(a.faults) + ["dim"],
     )
-    t.add_column("fault", no_wrap=True)
-    for s in main:
-        t.add_column(f"Sh {_short(a, s)}", justify="right", no_wrap=True)
-        t.add_column(f"Bz {_short(a, s)}", justify="right", no_wrap=True)
-    for f in a.faults:
-        cells = [f]
-        for s in main:
-            cells += [_num(a.shapley[s][f]), _num(a.banzhaf[s][f])]
-        t.add_row(*cells)
-    cells = ["all-none"]
-    for s in main:
-        cells += [_num(a.table[a.faults].scores[s] - a.table[()].scores[s]), ""]
-    t.add_row(*cells, style="dim")
-    tables.append(t)
 
     if len(a.faults) >= 2:
         pairs = list(a.interactions[main[0]])
         pairs.sort(key=lambda p: -abs(a.interactions[main[0]][p]))
-        shown = pairs[:MAX_TERMINAL_PAIRS]
-        t = Table(
-            title="Shapley interaction index of fault pairs",
-            box=box.SIMPLE_HEAD,
-            pad_edge=False,
-            caption=(
-                f"{len(shown)} of {len(pairs)} pairs (largest |I| on {main[0]})"
-                if len(pairs) > len(shown)
-                else None
-            ),
+        top = pairs[:MAX_TERMINAL_PAIRS]
+        tables += fit_tables(
+            [("pair", [f"{p[0]}+{p[1]}" for p in top])],
+            [
+                (f"I {_short(a, s)}", "right", [_num(a.interactions[s][p]) for p in top])
+                for s in main
+            ],
+            width,
+            "Shapley interaction index of fault pairs",
+            f"{len(top)} of {len(pairs)} pairs (largest |I| on {main[0]})"
+            if len(pairs) > len(top)
+            else None,
         )
-        t.add_column("pair", no_wrap=True)
-        for s in main:
-            t.add_column(f"I {_short(a, s)}", justify="right", no_wrap=True)
-        for p in shown:
-            t.add_row(f"{p[0]}+{p[1]}", *[_num(a.interactions[s][p]) for s in main])
-        tables.append(t)
 
-    t = Table(
-        title="actual causation per event",
-        box=box.SIMPLE_HEAD,
-        pad_edge=False,
-        caption="but-for: removing it alone prevents the event; sufficient: it alone causes it",
+    rows = [(ev, i, f, c) for ev, c in a.causation.items() for i, f in enumerate(a.faults)]
+    tables += fit_tables(
+        [("event", [_ev_short(a, ev) if i == 0 else "" for ev, i, _, _ in rows])],
+        [
+            ("fault", "left", [f for _, _, f, _ in rows]),
+            ("but-for", "left", ["yes" if c.but_for[f] else "no" for _, _, f, c in rows]),
+            ("suffic.", "left", ["yes" if c.sufficient[f] else "no" for _, _, f, c in rows]),
+            ("resp.", "right", [_deg(c.responsibility[f]) for _, _, f, c in rows]),
+        ],
+        width,
+        "actual causation per event",
+        "but-for: removing it alone prevents the event; sufficient: it alone causes it",
     )
-    t.add_column("event", no_wrap=True)
-    t.add_column("fault", no_wrap=True)
-    t.add_column("but-for", no_wrap=True)
-    t.add_column("suffic.", no_wrap=True)
-    t.add_column("resp.", justify="right", no_wrap=True)
-    for ev, c in a.causation.items():
-        for i, f in enumerate(a.faults):
-            t.add_row(
-                _ev_short(a, ev) if i == 0 else "",
-                f,
-                "yes" if c.but_for[f] else "no",
-                "yes" if c.sufficient[f] else "no",
-                _deg(c.responsibility[f]),
-            )
-    tables.append(t)
 
-    if a.removal_times is not None:
-        t = Table(
-            title="point of no return: latest repair time that still prevents the event",
-            box=box.SIMPLE_HEAD,
-            pad_edge=False,
+    if a.removal_times:
+        items = list(a.removal_times.items())
+        tables += fit_tables(
+            [("event", [_ev_short(a, ev) for (_, ev), _ in items])],
+            [
+                ("fault", "left", [f for (f, _), _ in items]),
+                ("latest [s]", "right", [f"{rt.latest_s:.2f}" for _, rt in items]),
+                ("fails at [s]", "right", [f"{rt.failing_s:.2f}" for _, rt in items]),
+                ("monotone", "left", ["yes" if rt.monotone else "NO" for _, rt in items]),
+            ],
+            width,
+            "point of no return: latest repair time that still prevents the event",
         )
-        for col in ("event", "fault", "latest [s]", "fails at [s]", "monotone"):
-            t.add_column(col, no_wrap=True, justify="right" if "[s]" in col else "left")
-        for (f, ev), rt in a.removal_times.items():
-            t.add_row(
-                _ev_short(a, ev),
-                f,
-                f"{rt.latest_s:.2f}",
-                f"{rt.failing_s:.2f}",
-                "yes" if rt.monotone else "NO",
-            )
-        if a.removal_times:
-            tables.append(t)
     if a.over_time is not None:
         ot = a.over_time
-        t = Table(
-            title=f"{ot.score} over time: after each window, each fault's share of the rise",
-            box=box.SIMPLE_HEAD,
-            pad_edge=False,
-        )
-        t.add_column("window [s]", no_wrap=True)
-        t.add_column("after", justify="right", no_wrap=True)
-        for f in ot.faults:
-            t.add_column(f, justify="right", no_wrap=True)
-        for k, s in enumerate(ot.shares):
-            t.add_row(
-                f"{ot.edges[k]:.0f}-{ot.edges[k + 1]:.0f}",
-                _num(ot.levels[k + 1]),
-                *[_num(s[f]) for f in ot.faults],
-            )
+        e = _edges(ot.edges)
         tot = ot.totals
-        t.add_row(
-            "total",
-            _num(ot.levels[-1] - ot.levels[0]),
-            *[_num(tot[f]) for f in ot.faults],
-            style="bold",
+        tables += fit_tables(
+            [("window [s]", [f"{e[k]}-{e[k + 1]}" for k in range(len(ot.shares))] + ["total"])],
+            [
+                (
+                    "after",
+                    "right",
+                    [_num(ot.levels[k + 1]) for k in range(len(ot.shares))]
+                    + [_num(ot.levels[-1] - ot.levels[0])],
+                )
+            ]
+            + [(f, "right", [_num(sh[f]) for sh in ot.shares] + [_num(tot[f])]) for f in ot.faults],
+            width,
+            f"{ot.score} over time: after each window, each fault's share of the rise",
+            row_styles=[None] * len(ot.shares) + ["bold"],
         )
-        tables.append(t)
     return tables
 
 
@@ -546,7 +516,7 @@ def command(
     wall = time.perf_counter() - t0
     written = write_all(a, out_dir) if out_dir is not None else []
     if not as_json:
-        for t in rich_tables(a):
+        for t in rich_tables(a, console.width):  # blocks that fit: no number cut off
             console.print(t)
         for line in cause_lines(a):
             console.print(f"  - {line}", highlight=False, markup=False)

@@ -274,7 +274,8 @@ def _verdict(sym: Any, label: str, b: Branch, fact: Branch, ev: str, st: Any) ->
             if b.identical_to_factual
             else ("NOT identical to the factual world: the comparison does not share its inputs")
         )
-        text = f"{label} is inactive in the factual world (negative control): {same}"
+        # one line per event: each names its own, so that they do not repeat alike
+        text = f"{label} is inactive in the factual world (negative control of {words}): {same}"
     elif not fact.events[ev]:
         text = (
             f"no {words.removeprefix('the ')} in the factual world: {label} has nothing to be"
