@@ -6,9 +6,14 @@ unknown name, a deleted field or section, an unknown field, a 400-digit integer 
 expression) and runs ``counterfault validate`` and ``counterfault explain --json --out``.
 Both must exit with 0 or 2 and no traceback; ``explain`` must print strict JSON, write only
 finite numbers and nothing outside ``--out``; and whatever ``explain`` refuses, ``validate``
-refuses too, except what only a simulation can find (a state that stops being finite) and a
-scenario without ``[analysis]`` (nothing to explain).  The default budget is small; the slow
-test runs many more cases.
+refuses too, except a state that stops being finite later than ``validate``'s first steps and a
+scenario without ``[analysis]`` or without faults (nothing to compare).
+
+A second generator (:func:`physical_cases`) draws the physical dead ends a user met: a replaced
+mechanism that divides by zero or overflows ``exp``, an initial state outside the physical range
+(a negative absolute temperature, an absurd speed or level), a load of absurd magnitude, a
+fault magnitude of either sign; there ``validate`` must refuse exactly what ``explain`` refuses.
+The default budget is small; the slow test runs many more cases.
 """
 
 from __future__ import annotations
@@ -250,7 +255,10 @@ def problems(data: dict[str, Any], root: Path) -> list[str]:
             elif p.suffix == ".md" and re.search(r"\b(nan|inf)\b", p.read_text()):
                 found.append(f"{p.name}: non-finite numbers")
     if ex.exit_code == 2 and val.exit_code == 0:
-        allowed = DIVERGED in ex.output or "no [analysis] section" in ex.output
+        allowed = any(
+            m in ex.output
+            for m in (DIVERGED, "no [analysis] section", "the scenario has no faults")
+        )
         if not allowed:
             found.append(f"explain refused what validate accepted: {ex.output.strip()[:300]}")
     for p in root.rglob("*"):
@@ -284,6 +292,111 @@ def test_mutated_builtin_scenarios_exit_0_or_2_with_clean_output(case):
 @given(cases())
 def test_many_mutated_builtin_scenarios_exit_0_or_2_with_clean_output(case):
     _check(case)
+
+
+# -- physical dead ends: what validate must refuse exactly when explain does --------------------
+def _plant(data: dict[str, Any]) -> Any:
+    from counterfault.io.plantfile import load_plant
+
+    return load_plant(str(data.get("plant", "dc_motor")))
+
+
+#: a number no plant reaches: a speed [rad/s], a level [m], a current [A] (well inside the
+#: scenario's own bound of 1e12, so that only physics can refuse it)
+ABSURD = st.sampled_from([1e7, 1e9, 1e11, -1e9])
+
+
+#: the classes of physical dead ends; a replaced mechanism compiles a kernel of its own (a
+#: minute on two shared cores), so the default test draws the others and the slow test all
+KINDS = ("divisor", "exp", "initial", "load", "fault_sign")
+CHEAP_KINDS = ("initial", "load", "fault_sign")
+
+
+@st.composite
+def physical_cases(draw: Any, kinds: tuple[str, ...] = KINDS) -> tuple[dict[str, Any], list[str]]:
+    """A built-in scenario with one physical dead end of the issue's classes: a replaced
+    mechanism that divides by zero or overflows ``exp`` from the start, an initial state
+    outside the physical range (a negative absolute temperature, an absurd value), a load
+    profile of absurd magnitude, or a fault magnitude of either sign."""
+    name = draw(st.sampled_from(sorted(BASES)))
+    data = copy.deepcopy(BASES[name])
+    plant = _plant(data)
+    states = [s.name for s in plant.states]
+    kind = draw(st.sampled_from(kinds))
+    if kind in ("divisor", "exp"):
+        target = draw(st.sampled_from([a.name for a in plant.algebraics]))
+        x = draw(st.sampled_from(states))
+        if kind == "divisor":
+            expr = draw(st.sampled_from([f"1.0 / ({x} - {x})", f"{x} / (0.0 * {x})"]))
+        else:
+            c = draw(st.sampled_from([710.0, 1000.0, 5000.0]))
+            expr = f"exp({c} + 0.0 * {x})"
+        iv = {"kind": "replace_mechanism", "target": target, "expr": expr}
+        data["interventions"] = [*data.get("interventions", []), iv]
+        return data, [name, f"replace {target} := {expr}"]
+    if kind == "initial":
+        kelvin = [s.name for s in plant.states if s.unit == "K"]
+        if kelvin and draw(st.booleans()):
+            x, v = draw(st.sampled_from(kelvin)), -draw(st.sampled_from([1e-3, 5.0, 300.0, 1e4]))
+        else:
+            x, v = draw(st.sampled_from(states)), draw(ABSURD)
+        data["initial"] = {**data.get("initial", {}), x: v}
+        return data, [name, f"initial {x} = {v!r}"]
+    if kind == "load":
+        v = draw(st.sampled_from([1e3, 1e6, 1e9, -1e9]))
+        data["load"] = draw(
+            st.sampled_from(
+                [
+                    {"kind": "constant", "value": v},
+                    {"kind": "step", "time": 0.01, "after": v},
+                    {"kind": "sine", "amplitude": v, "frequency": 50.0},
+                ]
+            )
+        )
+        return data, [name, f"load {data['load']}"]
+    faults = data.get("faults", [])
+    i = draw(st.integers(0, len(faults) - 1))
+    key = "magnitude" if "magnitude" in faults[i] else "relative"
+    faults[i][key] = draw(st.sampled_from([-1.0, -1e-3, -0.2, 0.2, 1e-3, 0.9]))
+    return data, [name, f"faults[{i}].{key} = {faults[i][key]!r}"]
+
+
+def physical_problems(data: dict[str, Any], root: Path) -> list[str]:
+    """validate refuses the scenario exactly when explain does (the base's 0.05 s lie within
+    validate's first steps, so a run that diverges is no excuse), with exit codes 0 or 2."""
+    scenario = root / "scenario.toml"
+    scenario.write_text(to_toml(data))
+    val = runner.invoke(app, ["validate", str(scenario)])
+    ex = runner.invoke(app, ["explain", str(scenario), "--json"])
+    found = []
+    for cmd, r in (("validate", val), ("explain", ex)):
+        if r.exit_code not in (0, 2) or (r.exception and not isinstance(r.exception, SystemExit)):
+            found.append(f"{cmd}: exit {r.exit_code}, {type(r.exception).__name__}: {r.exception}")
+    if ex.exit_code == 2 and val.exit_code == 0:
+        found.append(f"explain refused what validate accepted: {ex.output.strip()[:300]}")
+    if val.exit_code == 2 and ex.exit_code == 0:
+        found.append(f"validate refused what explain ran: {val.output.strip()[:300]}")
+    return found
+
+
+def _check_physical(case: tuple[dict[str, Any], list[str]]) -> None:
+    data, done = case
+    with tempfile.TemporaryDirectory() as tmp:
+        found = physical_problems(data, Path(tmp))
+    assert not found, f"{done}: {found}"
+
+
+@settings(FUZZ, max_examples=15)
+@given(physical_cases(CHEAP_KINDS))
+def test_validate_refuses_an_initial_load_or_sign_dead_end_exactly_when_explain_does(case):
+    _check_physical(case)
+
+
+@pytest.mark.slow
+@settings(FUZZ, max_examples=60)
+@given(physical_cases())
+def test_validate_refuses_every_physical_dead_end_exactly_when_explain_does(case):
+    _check_physical(case)
 
 
 def survey(n: int) -> tuple[int, int, list[str]]:

@@ -209,8 +209,8 @@ def simulate(
 def validate(
     scenario: Annotated[str, typer.Argument(help="scenario TOML file or built-in name")],
 ) -> None:
-    """Check a scenario file as every command would (without simulating); exit 0 if it is
-    valid, 2 with the problem if not."""
+    """Check a scenario file as every command would, and simulate its worlds' first 1000
+    steps (what diverges at once); exit 0 if it is valid, 2 with the problem if not."""
     from counterfault.preflight import check_scenario
 
     with _user_errors():
