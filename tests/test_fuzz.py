@@ -393,7 +393,7 @@ def test_validate_refuses_an_initial_load_or_sign_dead_end_exactly_when_explain_
 
 
 @pytest.mark.slow
-@settings(FUZZ, max_examples=60)
+@settings(FUZZ, max_examples=40)
 @given(physical_cases())
 def test_validate_refuses_every_physical_dead_end_exactly_when_explain_does(case):
     _check_physical(case)

@@ -60,15 +60,16 @@ def test_a_diverging_scenario_exits_2_and_writes_nothing(tmp_path):
         assert not (tmp_path / "out").exists()
 
 
-def test_a_diverging_run_of_a_study_is_an_error_with_the_reason():
+def test_a_study_whose_nominal_worlds_diverge_at_once_is_refused_before_the_first_run():
+    # (a drawn run that diverges is an error with its reason: tests/test_robustness.py)
     from counterfault.experiments.robustness import run_study
 
     sc = load_scenario("angle-ripple").model_copy(
         update={"duration": 0.3, "initial": {"omega": 1e12}}
     )
-    res = run_study(sc, 2, batch_size=2)
-    assert res.errors == 2 and res.succeeded == 0
-    assert all("diverged" in f.reason and "not finite" in f.reason for f in res.failed)
+    with pytest.raises(ScenarioError, match="within the first 1000 steps") as exc:
+        run_study(sc, 2, batch_size=2)
+    assert "diverged" in str(exc.value) and "not finite" in str(exc.value)
 
 
 # -- 2. absurd numbers --------------------------------------------------------------------------
