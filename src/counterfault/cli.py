@@ -160,7 +160,7 @@ def simulate(
     scenario: Annotated[str, typer.Argument(help="scenario TOML file or built-in name")],
     out_dir: Annotated[Path, typer.Option("--out", help="output folder")] = Path("out/simulate"),
     fmt: Annotated[Fmt, typer.Option("--format", help="trajectory file format")] = Fmt.csv,
-    duration: Annotated[float | None, typer.Option(help="override the duration [s]")] = None,
+    duration: Annotated[float | None, typer.Option(help=r"override the duration \[s]")] = None,
     figure: Annotated[bool, typer.Option(help="write figure.png")] = True,
     allow_unstable: Annotated[bool, typer.Option(help="run even beyond the dt bound")] = False,
 ) -> None:
@@ -207,10 +207,12 @@ def simulate(
         else:
             path = out_dir / "trajectory.csv"
             df.to_csv(path, index=False)
+        from counterfault.report.tables import trajectory_units
+
         summary = res.summary(0) | {
             "scenario": sc.name,
             "wall_seconds": wall,
-            "units": "SI; temperatures in the trajectory in K",
+            "units": trajectory_units(plant, df.columns),  # the plant's own, per column
         }
         (out_dir / "summary.json").write_text(_dumps(summary) + "\n")
         written = [path, out_dir / "summary.json"]
@@ -230,15 +232,22 @@ def simulate(
 def validate(
     scenario: Annotated[str, typer.Argument(help="scenario TOML file or built-in name")],
 ) -> None:
-    """Check a scenario file as every command would (without simulating); exit 0 if it is
-    valid, 2 with the problem if not."""
+    """Check a scenario file as every command would, and simulate its worlds' first 1000
+    steps (what diverges at once); exit 0 if it is valid, 2 with the problem if not."""
     from counterfault.preflight import check_scenario
 
     with _user_errors():
         sc = _load(scenario)
         check_scenario(sc)
+    from counterfault.io.scenario import compares_nothing
+
     faults = ", ".join(f.id for f in sc.faults) or "none"
-    out.print(f"ok: {sc.name!r} ({sc.duration:g} s at dt = {sc.dt:g} s; faults: {faults})")
+    if sc.analysis is not None and compares_nothing(sc):
+        faults += " (a healthy run: explain, attribute and robustness need a fault to remove)"
+    out.print(
+        f"ok: {sc.name!r} ({sc.duration:g} s at dt = {sc.dt:g} s; faults: {faults})",
+        highlight=False,
+    )
 
 
 @app.command()
@@ -316,7 +325,7 @@ def _explain_and_report(
 @app.command()
 def explain(
     scenario: Annotated[
-        str, typer.Argument(help="scenario TOML file (with [analysis]) or built-in name")
+        str, typer.Argument(help=r"scenario TOML file (with \[analysis]) or built-in name")
     ],
     out_dir: Annotated[
         Path | None, typer.Option("--out", help="write CSV, JSON, Markdown and figure here")
@@ -324,7 +333,7 @@ def explain(
     as_json: Annotated[
         bool, typer.Option("--json", help="print one JSON object on stdout")
     ] = False,
-    dt: Annotated[float | None, typer.Option(help="override the RK4 step [s]")] = None,
+    dt: Annotated[float | None, typer.Option(help=r"override the RK4 step \[s]")] = None,
     log: Annotated[
         Path | None,
         typer.Option(help="measured log (CSV/Parquet): estimate the factual plant from it first"),
@@ -489,7 +498,7 @@ def reproduce(
     as_json: Annotated[
         bool, typer.Option("--json", help="print one JSON object on stdout")
     ] = False,
-    dt: Annotated[float | None, typer.Option(help="override the RK4 step [s]")] = None,
+    dt: Annotated[float | None, typer.Option(help=r"override the RK4 step \[s]")] = None,
     html: HtmlOpt = True,
 ) -> None:
     """Reproduce the paper's experiments (Tables 1-2, Figures 2-3) from the built-in scenarios."""
@@ -514,7 +523,7 @@ class Definition(str, Enum):
 @app.command()
 def attribute(
     scenario: Annotated[
-        str, typer.Argument(help="scenario TOML file (with [analysis]) or built-in name")
+        str, typer.Argument(help=r"scenario TOML file (with \[analysis]) or built-in name")
     ],
     faults: Annotated[
         str | None,
@@ -532,7 +541,7 @@ def attribute(
     definition: Annotated[
         Definition, typer.Option(help="Halpern-Pearl definition of actual cause")
     ] = Definition.modified,
-    dt: Annotated[float | None, typer.Option(help="override the RK4 step [s]")] = None,
+    dt: Annotated[float | None, typer.Option(help=r"override the RK4 step \[s]")] = None,
     html: HtmlOpt = True,
 ) -> None:
     """Who is responsible, how much, since when: all-subsets attribution and actual causes."""
@@ -635,7 +644,7 @@ def robustness(
         if out_dir is not None and html:
             with _user_errors():
                 _html_report(res, out_dir / "report.html", sc, quiet=True)
-        return
+        raise typer.Exit(0 if res.finished else 1)  # no run finished: nothing was measured
     # wrapped here, so that a rate and its interval stay on one line
     out.print(res.text(out.width), highlight=False, markup=False, soft_wrap=True)
     if out_dir is not None:
@@ -647,6 +656,9 @@ def robustness(
         if html:
             with _user_errors():
                 _html_report(res, out_dir / "report.html", sc)
+
+    if not res.finished:
+        raise typer.Exit(1)
 
 
 @app.command()
@@ -706,10 +718,28 @@ def isolability(
 
 
 @app.command()
-def plants() -> None:
-    """List the built-in plants (a scenario names one with plant = "NAME", or a plant file)."""
+def plants(
+    show: Annotated[
+        str | None, typer.Option(help="print this built-in plant's complete plant file (TOML)")
+    ] = None,
+) -> None:
+    """List the built-in plants (a scenario names one with plant = "NAME", or a plant file;
+    copy one with --show NAME > my_plant.toml and edit it)."""
     from counterfault.io.plantfile import builtin_plants
 
+    if show is not None:
+        from counterfault.io.builtin import builtin_plant_file
+
+        if show not in builtin_plants():
+            _fail(f"no built-in plant {show!r}; built-in: {sorted(builtin_plants())}")
+        p = builtin_plant_file(show)
+        if p is None:  # an installation without the motor's file
+            _fail(
+                f"{show} is declared in Python (counterfault.plants.{show}); its plant file is"
+                f" examples/plants/{show}.toml of the source distribution"
+            )
+        sys.stdout.write(p.read_text())
+        return
     with _user_errors():
         for name, make in builtin_plants().items():
             p = make()

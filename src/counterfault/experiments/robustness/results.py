@@ -85,6 +85,12 @@ class StudyResult:
     def errors(self) -> int:
         return int((self.table["status"] == "error").sum())
 
+    @property
+    def finished(self) -> int:
+        """Runs that finished (their verdicts were compared); the others failed with a reason.
+        A study with none measured nothing: ``counterfault robustness`` exits with code 1."""
+        return self.runs - self.errors
+
     def criterion(self, c: Criterion) -> dict[str, Any]:
         k = int(self.table[f"success[{c.key}]"].sum())
         return {
@@ -181,7 +187,14 @@ class StudyResult:
         out.append(f"all criteria: {rate} {_keep(f'(95% CI {lo:.1%} - {hi:.1%})')}")
         if self.mode in ("mismatch", "abduction"):
             out.append("(success: the analyst's verdict agrees with the real motor's own worlds)")
-        if self.mode == "abduction":
+        if not self.finished:
+            out.append(
+                f"no run finished: all {self.runs} runs failed (reasons below), so the rates"
+                " above count no verdict; nothing can be concluded from this study"
+            )
+        elif self.mode == "abduction" and not self.calibration()["verdicts"]:
+            out.append("verdict probabilities: none (no finished run scored a criterion)")
+        elif self.mode == "abduction":
             cal = self.calibration()
             a, b = cal["robust_agreement_ci95"]
             flagged = (
@@ -189,15 +202,21 @@ class StudyResult:
                 if cal["misses"]
                 else "no miss"
             )
+            robust = (
+                f"agreement among robust {cal['robust_agreement']:.1%}"
+                f" {_keep(f'(95% CI {a:.1%} - {b:.1%})')}"
+                if cal["robust_agreement"] == cal["robust_agreement"]  # not NaN: some robust
+                else "none robust"
+            )
+            tw = "".join(
+                f"; {h} RMS error median {e['median']:.3g}, max {e['max']:.3g}"
+                f" {'K' if e['unit'] == 'K' else e['unit']}".rstrip()
+                for h, e in cal["hidden_rms_err"].items()
+                if math.isfinite(e["median"])
+            )
             out.append(
                 f"verdict probabilities: fragile {cal['fragile_rate']:.1%} of"
-                f" {cal['verdicts']}, agreement among robust {cal['robust_agreement']:.1%}"
-                f" {_keep(f'(95% CI {a:.1%} - {b:.1%})')}, {flagged}, Brier {cal['brier']:.3f}"
-                + "".join(
-                    f"; {h} RMS error median {e['median']:.3g}, max {e['max']:.3g}"
-                    f" {'K' if e['unit'] == 'K' else e['unit']}".rstrip()
-                    for h, e in cal["hidden_rms_err"].items()
-                )
+                f" {cal['verdicts']}, {robust}, {flagged}, Brier {cal['brier']:.3f}{tw}"
             )
         failed = self.failed
         if failed:
