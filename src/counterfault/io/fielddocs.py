@@ -28,7 +28,8 @@ SCENARIO_NOTES = {
     "controller.kind": "`pi`: a PI loop per plant loop; `open_loop`: the `voltage` profile",
     "controller.inertia_feedforward": "add the plant's `acceleration` design model to the command",
     "controller.velocity_feedforward": "add the plant's `velocity` design model to the command",
-    "controller.loops.NAME.kind": "this loop's law (`pi` or `open_loop`; default: `[controller]`'s)",
+    "controller.loops.NAME.kind": "this loop's law (`pi` or `open_loop`; default:"
+    " `[controller]`'s)",
     "controller.loops.NAME.inertia_feedforward": "this loop's inertia feed-forward (default:"
     " `[controller]`'s)",
     "controller.loops.NAME.velocity_feedforward": "this loop's back-EMF feed-forward (default:"
