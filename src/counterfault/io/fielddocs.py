@@ -97,8 +97,8 @@ PROFILE_NOTES = {
 
 #: Meanings of the plant-file fields whose model gives no description.
 PLANT_NOTES = {
-    "estimation": "what estimation from a log needs and reports (docs/plants.md, \"Estimation"
-    " from logs\"); every field has a default",
+    "estimation": 'what estimation from a log needs and reports (docs/plants.md, "Estimation'
+    ' from logs"); every field has a default',
     "estimation.default_tolerance": "relative half-width of the healthy-value prior of every"
     " `uncertain` parameter not named in `priors`",
     "name": "the plant's name (kernels are cached by structure, not by name)",
