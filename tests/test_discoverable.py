@@ -71,14 +71,14 @@ def _scenario_error(data: dict) -> str:
 
 def test_an_unknown_field_lists_the_fields_allowed_where_it_stands():
     data = _three_tank_data()
-    data["controller"]["integrator0"] = 1e-5
+    data["controller"]["gain_margin"] = 6.0
     data["faults"][0]["sign"] = "positive"
     data["reference"] = {
         "kind": "sum",
         "terms": [{"kind": "step", "time": 1.0, "after": 0.5, "x": 1}],
     }
     msg = _scenario_error(data)
-    assert "controller.integrator0: unknown field (not allowed here; allowed: kind, kp, ki," in msg
+    assert "controller.gain_margin: unknown field (not allowed here; allowed: kind, kp, ki," in msg
     assert "faults[0].sign: unknown field (not allowed here; allowed: id, magnitude," in msg
     assert (
         "reference.terms[0].x: unknown field (not allowed here; allowed: kind, time, after, before)"

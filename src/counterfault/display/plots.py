@@ -155,7 +155,7 @@ def attribution_plot(a: Any, *, ax: Any = None) -> Any:
     """Stacked bars per score: from v(none) up to v(all), each fault's Shapley and Banzhaf."""
     from matplotlib.patches import Rectangle
 
-    scs = [s for s in a.display if s in a.shapley]
+    scs = [s for s in a.shown_scores if s in a.shapley]
     if not scs:
         raise ValueError("the attribution has no displayed score to plot")
     colours = _colours()
