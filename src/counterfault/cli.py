@@ -706,6 +706,71 @@ def isolability(
 
 
 @app.command()
+def diagnose(
+    scenario: Annotated[
+        str, typer.Argument(help="scenario TOML file or built-in name: the test protocol")
+    ],
+    log: Annotated[Path, typer.Argument(help="measured log (CSV or Parquet)")],
+    max_faults: Annotated[
+        int, typer.Option("--max-faults", help="largest fault set tried (hypotheses)")
+    ] = 2,
+    healthy_log: Annotated[
+        Path | None,
+        typer.Option(help="log of the same test while healthy: the healthy-value prior"),
+    ] = None,
+    columns: Annotated[
+        Path | None, typer.Option(help="column/unit map (TOML) for a foreign log")
+    ] = None,
+    calibration_logs: Annotated[
+        int, typer.Option(help="simulated healthy logs the detection threshold is set on")
+    ] = 20,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="print one JSON object on stdout")
+    ] = False,
+    out_dir: Annotated[
+        Path | None, typer.Option("--out", help="write diagnosis.json and diagnosis.txt here")
+    ] = None,
+) -> None:
+    """Diagnose a log: is anything wrong (a calibrated detection test), which of the plant's
+    faults (a posterior over fault sets up to --max-faults), and what the sensors cannot tell
+    apart.  The scenario gives the protocol; its faults are ignored (every fault of the plant
+    is a candidate)."""
+    from counterfault.diagnosis.diagnose import diagnose as _diagnose
+
+    _check_out(out_dir)
+    with _user_errors():
+        sc = _load(scenario)
+        case = sc.case()
+        lg = _read_log(sc, log, columns)
+        hl = _read_log(sc, healthy_log, columns) if healthy_log is not None else None
+        opts = _abduction_options(sc)
+        with _progress(f"{sc.name}: diagnosing {log.name}", not as_json) as cb:
+            result = _diagnose(
+                case,
+                lg,
+                max_faults=max_faults,
+                healthy_log=hl,
+                calibration_logs_n=calibration_logs,
+                tolerances=opts.get("tolerances"),
+                bin_width=opts.get("bin_width", 1.0),
+                adequacy_limit=opts.get("adequacy_limit", 3.0),
+                progress=cb,
+            )
+        lines = result.lines()
+        if out_dir is not None:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            (out_dir / "diagnosis.json").write_text(_dumps(result.to_dict()) + "\n")
+            (out_dir / "diagnosis.txt").write_text("\n".join(lines) + "\n")
+    if as_json:
+        print(_dumps(result.to_dict()))
+    else:
+        for line in lines:
+            out.print(line, highlight=False, markup=False)
+        if out_dir is not None:
+            out.print(f"  wrote {out_dir / 'diagnosis.json'}, {out_dir / 'diagnosis.txt'}")
+
+
+@app.command()
 def plants() -> None:
     """List the built-in plants (a scenario names one with plant = "NAME", or a plant file)."""
     from counterfault.io.plantfile import builtin_plants

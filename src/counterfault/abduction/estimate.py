@@ -318,6 +318,10 @@ def _fit_reduced(problem: Problem, rm: ModuleType) -> Estimate:
         nfev=int(sol.nfev),
         bin_width=bin_width,
         _links=links,
+        chi2=chi2,
+        prior_chi2=float(np.sum((sol.x[prior_idx] / prior_sd) ** 2)) if prior_idx else 0.0,
+        n_data=int(n_data),
+        information=Jm.T @ Jm,
     )
 
 

@@ -544,6 +544,10 @@ def fit(problem: Problem) -> Estimate:
     rng = np.random.default_rng(problem.seed)
     draws = [rng.multivariate_normal(x, cov, method="eigh") for _ in range(problem.band_samples)]
     draws = [np.clip(d, coords.lower, coords.upper) for d in draws]
+    # a draw from a poorly determined direction (a ridge only a broad prior closes) must not
+    # overflow: log-coordinates are held within a factor e^6 of nominal, as the reduced fit's
+    logc = np.array([k == "log" for k in coords.kind], dtype=bool)
+    draws = [np.where(logc, np.clip(d, -6.0, 6.0), d) for d in draws]
     worlds = [_world(problem, coords, xi, f"b{j}")[0] for j, xi in enumerate([x] + draws)]
     try:
         binned = model.run(worlds, extra=report)
@@ -617,6 +621,10 @@ def fit(problem: Problem) -> Estimate:
         method="generic",
         coords=dict(zip(coords.names, coords.kind, strict=True)),
         engine_calls=model.calls,
+        chi2=chi2,
+        prior_chi2=float(np.sum(prior_res(x) ** 2)),
+        n_data=int(n_data),
+        information=H,
     )
 
 

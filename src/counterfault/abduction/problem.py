@@ -127,6 +127,15 @@ class Estimate:
     #: parameter is "log" and anything else "linear"
     coords: Mapping[str, str] = field(default_factory=dict, repr=False)
     engine_calls: int = 0
+    #: the fit's residual cost for a model comparison (diagnosis): ``chi2`` the sum of the
+    #: squared normalised data residuals at the MAP, ``prior_chi2`` that of the prior residuals
+    #: (each fitted parameter's healthy-value prior), ``n_data`` the number of data residuals,
+    #: ``information`` J^T J of all residuals in the fit's coordinates (not scaled by the
+    #: reduced chi-square); NaN / 0 / None where an estimate was built without them
+    chi2: float = math.nan
+    prior_chi2: float = math.nan
+    n_data: int = 0
+    information: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def adequate(self) -> bool:

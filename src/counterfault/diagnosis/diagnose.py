@@ -1,0 +1,846 @@
+"""Diagnosis from a log: is anything wrong (detection), which of the plant's faults and since
+when (isolation over fault sets), and what the sensors cannot tell apart (isolability).
+
+**Detection.**  The healthy plant (no fault) is fitted to the log with the existing estimator
+(:func:`counterfault.abduction.estimate.abduce_problem`); the test statistic is the fit's
+chi-square ``T = chi2_data + chi2_prior`` (squared normalised residuals of the bin means, plus
+the squared prior residuals of the parameters it had to move: a fault the healthy fit absorbs
+by a parameter far outside its tolerance shows there).  The threshold comes from
+``calibration_logs`` healthy logs simulated in batched engine calls (the worlds are the batch
+axis), each with the uncertain parameters drawn from their priors (uniform, nominal +-
+tolerance) and its own noise, and fitted the same way.  With at least 100 of them the
+threshold is their empirical 99 % quantile; with fewer, the 99 % quantile of a scaled
+chi-square ``c chi2_nu`` matched to their mean and variance (and never below their largest),
+and the output says which.
+
+**Isolation.**  Every fault set up to ``max_faults`` among the plant's estimable faults is a
+hypothesis ``H`` and is fitted with its faults as the candidates.  The evidence is a BIC (a
+Laplace evidence with a unit-information size prior: each fault's size carries the
+information of one datum):
+
+    log p(log | H) = -(chi2_data + chi2_prior) / (2 s2) - |H| log(n_data) / 2
+                     + log(2 Phi(m / sd))   for each sign-restricted fault
+
+``s2`` the healthy logs' mean reduced chi-square where above 1 (the noise model's misfit, so
+that a misfit common to every hypothesis does not turn into false certainty), ``m`` and ``sd``
+the estimated size and its sd (the half-normal size prior's truncation: a fault fitted with the
+wrong sign is penalised).  The hypothesis prior is ``pi^|H| (1 - pi)^(n - |H|)`` with ``pi``
+the per-fault prior probability; posteriors are normalised over the hypotheses fitted.
+
+**Novelty.**  A hypothesis is adequate when its fit explains every channel
+(``Estimate.adequate``); when the most probable one is not, the answer is "not explained by the
+plant's faults", never the least bad fit.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from counterfault.abduction.problem import AbductionError, Estimate, Prior
+from counterfault.scm.interventions import Fault
+
+#: the design false-alarm rate of the detection threshold
+FALSE_ALARM = 0.01
+#: the share of posterior mass the credible set of hypotheses holds
+CREDIBLE = 0.95
+#: healthy logs the threshold is calibrated on by default
+CALIBRATION_LOGS = 20
+#: bytes of records one calibration engine call may hold (worlds are split beyond it)
+CALIBRATION_BYTES = 1.5e9
+
+
+class DiagnosisError(ValueError):
+    """A diagnosis that cannot be made (bad arguments, a log too short, no estimator)."""
+
+
+@dataclass(frozen=True)
+class Detection:
+    """Is anything wrong: the healthy fit's chi-square ``statistic`` against ``threshold``
+    (calibrated on ``calibration`` healthy statistics to ``design_false_alarm_rate``), how
+    it was set (``method``), and ``p_healthy`` the posterior of the empty hypothesis."""
+
+    statistic: float
+    threshold: float
+    design_false_alarm_rate: float
+    p_healthy: float
+    calibration: tuple[float, ...]
+    method: str
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "calibration", tuple(float(c) for c in self.calibration))
+        if not 0.0 < self.design_false_alarm_rate < 1.0:
+            raise ValueError(
+                f"design_false_alarm_rate must be in (0, 1), got {self.design_false_alarm_rate}"
+            )
+        if not 0.0 <= self.p_healthy <= 1.0:
+            raise ValueError(f"p_healthy must be in [0, 1], got {self.p_healthy}")
+
+    @property
+    def detected(self) -> bool:
+        return self.statistic > self.threshold
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "statistic": self.statistic,
+            "threshold": self.threshold,
+            "design_false_alarm_rate": self.design_false_alarm_rate,
+            "p_healthy": self.p_healthy,
+            "detected": self.detected,
+            "calibration_logs": len(self.calibration),
+            "calibration_max": max(self.calibration) if self.calibration else None,
+            "method": self.method,
+        }
+
+
+@dataclass(frozen=True)
+class Hypothesis:
+    """One fault set: its posterior, log evidence, each fault's size (and sd) [fault unit], its
+    onset [s] (and sd; None where the fault acts over the whole log), whether its fit explains
+    the log, and the fit's worst normalised RMS residual."""
+
+    faults: tuple[str, ...]
+    posterior: float
+    log_evidence: float
+    sizes: Mapping[str, tuple[float, float]]
+    onsets: Mapping[str, tuple[float, float] | None]
+    adequate: bool
+    worst_residual: float
+    determined_by: Mapping[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "faults", tuple(self.faults))
+        for what in ("sizes", "onsets", "determined_by"):
+            object.__setattr__(self, what, MappingProxyType(dict(getattr(self, what))))
+        if not 0.0 <= self.posterior <= 1.0:
+            raise ValueError(f"posterior must be in [0, 1], got {self.posterior}")
+
+    @property
+    def label(self) -> str:
+        return "+".join(self.faults) if self.faults else "healthy"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "faults": list(self.faults),
+            "posterior": self.posterior,
+            "log_evidence": self.log_evidence,
+            "sizes": {
+                f: {"size": m, "sd": s, "determined_by": self.determined_by.get(f)}
+                for f, (m, s) in self.sizes.items()
+            },
+            "onsets": {
+                f: None if o is None else {"onset_s": o[0], "sd_s": o[1]}
+                for f, o in self.onsets.items()
+            },
+            "adequate": self.adequate,
+            "worst_residual": self.worst_residual,
+        }
+
+
+_HINT = ".to_dict(), .hypotheses, .marginals, .estimates"
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """What the log says is wrong with the plant (see the module docstring).
+
+    ``hypotheses`` most probable first; ``marginals`` P(fault active | log) for every
+    candidate; ``map`` the most probable fault set (None when not explained);
+    ``credible_set`` the fewest hypotheses holding 95 % of the posterior; ``isolability``
+    the structural classes, matrix and the notes on what cannot be told apart; ``explained``
+    whether the most probable hypothesis explains the log; ``priors`` the priors stated;
+    ``estimates`` each hypothesis' estimate (label -> Estimate; not in ``to_dict``).
+    """
+
+    scenario: str
+    plant: str
+    method: str
+    detection: Detection
+    hypotheses: tuple[Hypothesis, ...]
+    marginals: Mapping[str, float]
+    map: tuple[str, ...] | None
+    credible_set: tuple[tuple[str, ...], ...]
+    isolability: Mapping[str, Any]
+    explained: bool
+    priors: Mapping[str, Any]
+    notes: tuple[str, ...] = ()
+    seconds: float = 0.0
+    estimates: Mapping[str, Estimate] = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        for what in ("hypotheses", "credible_set", "notes"):
+            object.__setattr__(self, what, tuple(getattr(self, what)))
+        for what in ("marginals", "isolability", "priors", "estimates"):
+            object.__setattr__(self, what, MappingProxyType(dict(getattr(self, what))))
+        total = sum(h.posterior for h in self.hypotheses)
+        if self.hypotheses and abs(total - 1.0) > 1e-6:
+            raise ValueError(f"hypothesis posteriors must sum to 1, got {total}")
+        if self.explained and self.map is None:
+            raise ValueError("an explained diagnosis needs its most probable set (map)")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The diagnosis as ``diagnosis.json`` holds it: ``detection``, ``hypotheses``,
+        ``marginals``, ``map``, ``credible_set``, ``isolability``, ``explained``, and
+        ``priors``, ``notes``, ``method``, ``wall_seconds`` beside them."""
+        return {
+            "detection": self.detection.to_dict(),
+            "hypotheses": [h.to_dict() for h in self.hypotheses],
+            "marginals": dict(self.marginals),
+            "map": None if self.map is None else list(self.map),
+            "credible_set": [list(h) for h in self.credible_set],
+            "isolability": dict(self.isolability),
+            "explained": self.explained,
+            "priors": dict(self.priors),
+            "notes": list(self.notes),
+            "method": self.method,
+            "wall_seconds": self.seconds,
+        }
+
+    def verdict(self) -> str:
+        """The answer in one sentence."""
+        d = self.detection
+        det = (
+            f"detection statistic {d.statistic:.4g} {'>' if d.detected else '<='} threshold"
+            f" {d.threshold:.4g} (design false-alarm rate {d.design_false_alarm_rate:.0%})"
+        )
+        if not self.explained:
+            return (
+                f"not explained by the plant's faults: no hypothesis up to"
+                f" {self.priors.get('max_faults')} faults fits the log ({det})"
+            )
+        if not self.map:
+            return f"healthy, P = {self.detection.p_healthy:.3f} ({det})"
+        p = self.hypotheses[0].posterior
+        return f"most probable: {'+'.join(self.map)}, P = {p:.3f} ({det})"
+
+    def lines(self, max_rows: int = 8) -> list[str]:
+        """Terminal lines: the verdict, the top hypotheses, the marginals, the notes."""
+        out = [self.verdict()]
+        out.append("hypotheses (posterior, log evidence, sizes +- sd, onsets, adequate):")
+        for h in self.hypotheses[:max_rows]:
+            sizes = ", ".join(
+                f"{f} {m:.4g} +- {s:.2g}"
+                + (f" from {o[0]:.4g} +- {o[1]:.2g} s" if (o := h.onsets.get(f)) else "")
+                for f, (m, s) in h.sizes.items()
+            )
+            ok = "adequate" if h.adequate else f"NOT adequate (worst {h.worst_residual:.3g})"
+            out.append(f"  {h.posterior:7.4f}  {h.log_evidence:12.2f}  {h.label:<12} {sizes}  {ok}")
+        if len(self.hypotheses) > max_rows:
+            out.append(f"  ... {len(self.hypotheses) - max_rows} more")
+        marg = ", ".join(f"{f} {p:.3f}" for f, p in self.marginals.items())
+        out.append(f"P(fault active | log): {marg}")
+        cs = "; ".join("+".join(h) or "healthy" for h in self.credible_set)
+        out.append(f"{CREDIBLE:.0%} credible set: {cs}")
+        out += [f"note: {n}" for n in self.notes]
+        out += [f"isolability: {n}" for n in self.isolability.get("notes", [])]
+        return out
+
+    def _tables(self) -> list[Any]:
+        from counterfault.display.text import Table, fmt_number
+
+        rows = [
+            [
+                h.label,
+                fmt_number(h.posterior),
+                fmt_number(h.log_evidence),
+                ", ".join(
+                    f"{f} {fmt_number(m)} +- {fmt_number(s)}" for f, (m, s) in h.sizes.items()
+                ),
+                "yes" if h.adequate else "NO",
+            ]
+            for h in self.hypotheses
+        ]
+        notes = [self.verdict()] + list(self.notes)
+        return [
+            Table(["faults", "posterior", "log evidence", "sizes", "adequate"], rows, None, notes)
+        ]
+
+    def _header(self) -> str:
+        return (
+            f"Diagnosis of {self.plant} ({self.scenario}) from a log: {len(self.hypotheses)}"
+            f" hypotheses, {'explained' if self.explained else 'NOT EXPLAINED'}"
+            f" ({self.seconds:.1f} s)"
+        )
+
+    def __repr__(self) -> str:
+        from counterfault.display.text import short_text
+
+        return short_text(self._header(), self._tables(), _HINT)
+
+    def _repr_html_(self) -> str:
+        from counterfault.display.text import html_block
+
+        return html_block(self._header(), self._tables(), _HINT)
+
+
+# ------------------------------------------------------------------------------------------
+
+
+def _estimable(case: Any, method: str) -> tuple[list[str], list[str], str]:
+    """(faults the chosen estimator can size, faults it cannot, the method used)."""
+    from counterfault.abduction.estimate import reduced_model
+
+    plant = case.plant
+    faults = [f.id for f in plant.faults]
+    rm = reduced_model(plant)
+    if method == "auto":
+        method = "reduced" if rm is not None else "generic"
+    if method == "reduced":
+        if rm is None:
+            raise DiagnosisError(
+                f"method 'reduced': plant {plant.name!r} has no reduced model for estimation"
+            )
+        ok = set(rm.LINKS) | set(rm.ADDITIVE_FAULTS)
+        return [f for f in faults if f in ok], [f for f in faults if f not in ok], method
+    if method != "generic":
+        raise DiagnosisError(f"method must be 'auto', 'reduced' or 'generic', got {method!r}")
+    return faults, [], method
+
+
+def _guess(case: Any, fid: str) -> float:
+    """A starting size: 5 % of the parameter the fault is relative to, else a small one."""
+    fd = case.plant.fault(fid)
+    if fd.relative_to:
+        return 0.05 * abs(float(case.nominal[fd.relative_to]))
+    return 1e-3
+
+
+def _calibration_worlds(case: Any, tol: Mapping[str, float], n: int, seed: int) -> list[Any]:
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 0xD1A6]))
+    base = dict(case.factual.parameters)
+    worlds = []
+    for j in range(n):
+        params = dict(base)
+        for p, t in sorted(tol.items()):
+            if t > 0.0 and p in params:
+                params[p] = Prior(float(case.nominal.get(p, params[p])), t).draw(rng)
+        worlds.append(
+            replace(case.factual, name=f"healthy{j}", parameters=params, faults=(), group=j)
+        )
+    return worlds
+
+
+def calibration_logs(case: Any, tol: Mapping[str, float], n: int, rate: float) -> list[Any]:
+    """``n`` healthy logs of ``case``'s test, parameters drawn from their priors, each with its
+    own noise; simulated in batched engine calls (worlds the batch axis)."""
+    from counterfault.abduction.log import Log
+    from counterfault.sim.engine import simulate
+
+    plant = case.plant
+    worlds = _calibration_worlds(case, tol, n, case.seed)
+    per_world = case.options.duration * rate * 8.0
+    per_world *= len(plant.state_names) + len(plant.actuators) + 2 * len(plant.sensors) + 8
+    chunk = max(1, int(CALIBRATION_BYTES / max(per_world, 1.0)))
+    seeds = tuple(int(s) for s in np.random.SeedSequence([case.seed, 0xCA1]).generate_state(n))
+    logs = []
+    for k in range(0, n, chunk):
+        ws = [replace(w, group=j) for j, w in enumerate(worlds[k : k + chunk])]
+        res = simulate(
+            plant,
+            ws,
+            controller=case.controller,
+            exogenous=case.exogenous,
+            options=replace(case.options, record_rate=rate),
+            sensors=case.sensors,
+            seeds=seeds[k : k + chunk],
+            nominal=case.nominal,
+        )
+        logs += [Log.from_result(res, j) for j in range(len(ws))]
+        del res
+    return logs
+
+
+def _log_rate(log: Any, plant: Any) -> float:
+    rates = [c.rate for c in log.channels.values() if len(c) > 1]
+    r = max(rates) if rates else max(s.rate for s in plant.sensors)
+    return float(round(r, 6))
+
+
+def _threshold(stats: Sequence[float], alpha: float, k: int) -> tuple[float, str]:
+    """The detection threshold from healthy statistics; never below the Wilks-Bonferroni bound
+    (each of ``k`` single-fault alternatives a chi-square with one degree of freedom)."""
+    from scipy.stats import chi2
+
+    s = np.asarray(stats, dtype=float)
+    n = s.size
+    bound = float(chi2.ppf(1.0 - alpha / max(k, 1), 1))
+    wilks = (
+        f"; never below {bound:.4g}, the chi2_1 quantile at {alpha:g}/{k} (Wilks' limit for"
+        f" each of the {k} single-fault alternatives, Bonferroni over them)"
+    )
+    if n >= 100:
+        thr = float(np.quantile(s, 1.0 - alpha))
+        return max(
+            thr, bound
+        ), f"the empirical {1 - alpha:.0%} quantile of {n} healthy logs" + wilks
+    m, v = float(np.mean(s)), float(np.var(s, ddof=1))
+    v = max(v, 1e-12 * max(m * m, 1e-300))
+    c, nu = v / (2.0 * m), 2.0 * m * m / v
+    thr = max(float(c * chi2.ppf(1.0 - alpha, nu)), float(np.max(s)), bound)
+    return thr, (
+        f"the {1 - alpha:.0%} quantile of a scaled chi-square c chi2_nu (c = {c:.4g}, nu ="
+        f" {nu:.4g}) matched to the mean and variance of {n} simulated healthy logs (parameters"
+        f" drawn from their priors), and at least their largest ({np.max(s):.4g}); {n} logs"
+        f" alone bound the false-alarm rate only to 1/{n + 1}" + wilks
+    )
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The detection threshold of one test protocol: ``statistics`` the healthy logs' GLR
+    statistics (already divided by ``chi2_scale``), ``chi2_scale`` their mean reduced
+    chi-square (at least 1), ``threshold`` and ``method`` how it was set, ``alternatives``
+    the single-fault alternatives; ``nominal`` the healthy-value prior centres it was drawn
+    around (a diagnosis refuses a calibration made for other ones)."""
+
+    statistics: tuple[float, ...]
+    chi2_scale: float
+    threshold: float
+    method: str
+    false_alarm: float
+    alternatives: tuple[str, ...]
+    nominal: Mapping[str, float]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "statistics", tuple(float(v) for v in self.statistics))
+        object.__setattr__(self, "alternatives", tuple(self.alternatives))
+        object.__setattr__(self, "nominal", MappingProxyType(dict(self.nominal)))
+        if not self.chi2_scale >= 1.0:
+            raise ValueError(f"chi2_scale must be >= 1, got {self.chi2_scale}")
+
+
+class _Ctx:
+    """What every fit of one diagnosis shares: the case, the priors, the estimator."""
+
+    def __init__(
+        self,
+        case: Any,
+        *,
+        healthy_log: Any,
+        method: str,
+        fit_onsets: bool | None,
+        tolerances: Mapping[str, float] | None,
+        bin_width: float,
+        adequacy_limit: float,
+        progress: Callable[[int, int], None] | None = None,
+    ) -> None:
+        plant = self.plant = case.plant
+        self.case = case
+        n_bins = int(math.floor(case.options.duration / bin_width + 1e-9))
+        if n_bins < 10:
+            raise DiagnosisError(
+                f"the test lasts {case.options.duration:g} s: {n_bins} bins of {bin_width:g} s;"
+                " at least 10 are needed to fit and to calibrate the detection threshold"
+            )
+        self.cands, self.left_out, self.method = _estimable(case, method)
+        if fit_onsets is None:
+            fit_onsets = self.method == "generic"
+        if fit_onsets and self.method != "generic":
+            raise DiagnosisError("fit_onsets: only the generic estimator estimates an onset")
+        self.fit_onsets = bool(fit_onsets)
+        self.nominal = dict(case.nominal)
+        self.tol = dict(tolerances or {})
+        self.common = dict(
+            duration=case.options.duration,
+            t0=case.options.t0,
+            seed=case.seed,
+            dt=case.options.dt,
+            bin_width=bin_width,
+            adequacy_limit=adequacy_limit,
+            band_samples=8,
+        )
+        self.profiles = case.exogenous.profiles(plant)
+        self.healthy = replace(case.factual, faults=(), name="healthy")
+        self.singles = [(f,) for f in self.cands]
+        self.progress = progress
+        self.done = 0
+        self.total = 1
+        self.notes: list[str] = []
+        if healthy_log is not None:
+            ref = self.fit((), healthy_log)
+            if not ref.adequate:
+                raise DiagnosisError("healthy reference log: " + ref.inadequacy())
+            for p, pe in ref.parameters.items():
+                if pe.determined_by == "data" and pe.estimate != 0.0:
+                    self.nominal[p] = pe.estimate
+                    self.tol[p] = min(max(math.sqrt(3.0) * pe.sd / abs(pe.estimate), 1e-9), 0.5)
+            self.notes.append(
+                "healthy reference log fitted first: the parameters it determines are the"
+                " healthy-value priors"
+            )
+
+    def tick(self) -> None:
+        self.done += 1
+        if self.progress is not None:
+            self.progress(min(self.done, self.total), self.total)
+
+    def template(self, H: tuple[str, ...]) -> Any:
+        o = self.case.options
+        start = o.t0 + 0.5 * o.duration if self.fit_onsets else o.t0
+        faults = tuple(Fault(f, _guess(self.case, f), start) for f in H)
+        return replace(self.healthy, faults=faults)
+
+    def fit(self, H: tuple[str, ...], lg: Any) -> Estimate:
+        from counterfault.abduction.estimate import abduce_problem
+
+        return abduce_problem(
+            self.plant,
+            self.template(H),
+            self.nominal,
+            self.profiles,
+            self.case.sensors,
+            lg,
+            tolerances=self.tol,
+            method=self.method,
+            fit_onsets=H if self.fit_onsets else (),
+            **self.common,
+        )
+
+    def fit_all(self, lg: Any, sets: Sequence[tuple[str, ...]], failed: dict) -> dict:
+        out: dict[tuple[str, ...], Estimate] = {}
+        for H in sets:
+            try:
+                out[H] = self.fit(H, lg)
+            except AbductionError as exc:
+                if not H:
+                    raise
+                failed[H] = str(exc)
+            self.tick()
+        return out
+
+    def prior_tolerances(self) -> dict[str, float]:
+        plant = self.plant
+        tol = dict(plant.estimation.tolerances(plant))
+        if self.method == "reduced":
+            from counterfault.abduction.estimate import reduced_model
+
+            rm = reduced_model(plant)
+            tol = {p: rm.DEFAULT_TOLERANCE for p in rm.UNCERTAIN}
+        tol.update(self.tol)
+        return tol
+
+
+def _cost(e: Estimate) -> float:
+    return float(e.chi2 + e.prior_chi2)
+
+
+def _glr(fits: Mapping[tuple[str, ...], Estimate]) -> float:
+    """The generalised likelihood ratio of the best single fault against health (the drop of
+    the chi-square; 0 when no single fault was fitted)."""
+    c1 = [_cost(e) for H, e in fits.items() if len(H) == 1]
+    return max(0.0, _cost(fits[()]) - min(c1)) if c1 else 0.0
+
+
+def _calibrate(ctx: _Ctx, n: int, rate: float, false_alarm: float) -> Calibration:
+    if isinstance(n, bool) or not isinstance(n, int):
+        raise DiagnosisError(f"calibration_logs must be an integer, got {n!r}")
+    if n < 3:
+        raise DiagnosisError(
+            f"calibration_logs {n}: at least 3 simulated healthy logs are needed to set the"
+            " detection threshold"
+        )
+    cal = calibration_logs(replace(ctx.case, nominal=ctx.nominal), ctx.prior_tolerances(), n, rate)
+    ctx.tick()
+    raw, s2s = [], []
+    for lg in cal:
+        fits = ctx.fit_all(lg, [(), *ctx.singles], {})
+        raw.append(_glr(fits))
+        s2s.append(fits[()].chi2 / max(fits[()].n_data, 1))
+    del cal
+    s2 = max(1.0, float(np.mean(s2s)))
+    stats = [r / s2 for r in raw]
+    thr, how = _threshold(stats, false_alarm, len(ctx.singles))
+    return Calibration(
+        stats, s2, thr, how, false_alarm, tuple(f for (f,) in ctx.singles), ctx.nominal
+    )
+
+
+def calibrate(
+    case: Any,
+    *,
+    calibration_logs_n: int = CALIBRATION_LOGS,
+    rate: float,
+    healthy_log: Any = None,
+    method: str = "auto",
+    fit_onsets: bool | None = None,
+    tolerances: Mapping[str, float] | None = None,
+    bin_width: float = 1.0,
+    adequacy_limit: float = 3.0,
+    false_alarm: float = FALSE_ALARM,
+) -> Calibration:
+    """The detection threshold of ``case``'s test from ``calibration_logs_n`` simulated healthy
+    logs recorded at ``rate`` [Hz] (the rate of the logs it will judge); reusable by
+    :func:`diagnose` for every log of that test (arguments as :func:`diagnose`)."""
+    ctx = _Ctx(
+        case,
+        healthy_log=healthy_log,
+        method=method,
+        fit_onsets=fit_onsets,
+        tolerances=tolerances,
+        bin_width=bin_width,
+        adequacy_limit=adequacy_limit,
+    )
+    return _calibrate(ctx, calibration_logs_n, rate, false_alarm)
+
+
+def diagnose(
+    case: Any,
+    log: Any,
+    *,
+    max_faults: int = 2,
+    healthy_log: Any = None,
+    prior_probability: float = 0.01,
+    calibration_logs_n: int = CALIBRATION_LOGS,
+    calibration: Calibration | None = None,
+    method: str = "auto",
+    fit_onsets: bool | None = None,
+    tolerances: Mapping[str, float] | None = None,
+    bin_width: float = 1.0,
+    adequacy_limit: float = 3.0,
+    false_alarm: float = FALSE_ALARM,
+    progress: Callable[[int, int], None] | None = None,
+    sensors: Sequence[str] | None = None,
+) -> Diagnosis:
+    """Diagnose ``case``'s plant from ``log`` (see the module docstring).
+
+    ``case``: the test protocol (its factual world's faults are ignored: every estimable fault
+    of the plant is a candidate); ``max_faults``: the largest fault set tried;
+    ``healthy_log``: a log of the same test while healthy (its fit becomes the healthy-value
+    prior, as in :func:`counterfault.abduction.estimate.abduce`); ``prior_probability``: the
+    prior probability of each fault; ``calibration_logs_n``: simulated healthy logs for the
+    threshold, or ``calibration`` one made by :func:`calibrate` for this test; ``method``:
+    the estimator ("auto": the plant's reduced model where it has one); ``fit_onsets``:
+    estimate each fault's onset (default: where the estimator can, i.e. the generic one);
+    ``sensors``: the sensors for the isolability analysis (default: the log's).
+    """
+    from counterfault.diagnosis.isolability import structural
+
+    t_start = time.perf_counter()
+    plant = case.plant
+    n_faults = len(plant.faults)
+    if isinstance(max_faults, bool) or not isinstance(max_faults, int) or max_faults < 0:
+        raise DiagnosisError(f"max_faults must be an integer >= 0, got {max_faults!r}")
+    if max_faults > n_faults:
+        raise DiagnosisError(
+            f"max_faults {max_faults}: plant {plant.name!r} has only {n_faults} faults"
+            f" ({', '.join(f.id for f in plant.faults)})"
+        )
+    if isinstance(prior_probability, bool) or not (
+        isinstance(prior_probability, (int, float)) and 0.0 < prior_probability < 1.0
+    ):
+        raise DiagnosisError(f"prior_probability must be in (0, 1), got {prior_probability!r}")
+    all_sensors = [s.name for s in plant.sensors]
+    if sensors is None:
+        sensors = [s for s in all_sensors if s in log.channels]
+    bad = [s for s in sensors if s not in all_sensors]
+    if bad:
+        raise DiagnosisError(f"sensors {bad}: not sensors of {plant.name} ({all_sensors})")
+    ctx = _Ctx(
+        case,
+        healthy_log=healthy_log,
+        method=method,
+        fit_onsets=fit_onsets,
+        tolerances=tolerances,
+        bin_width=bin_width,
+        adequacy_limit=adequacy_limit,
+        progress=progress,
+    )
+    cands, left_out, method, fit_onsets = ctx.cands, ctx.left_out, ctx.method, ctx.fit_onsets
+    notes = ctx.notes
+    hyps: list[tuple[str, ...]] = [()]
+    for k in range(1, max_faults + 1):
+        hyps += list(itertools.combinations(cands, k))
+    sets = list(dict.fromkeys([*hyps, *ctx.singles]))
+    ctx.total = len(sets) + (0 if calibration else 1 + calibration_logs_n * (1 + len(cands)))
+    if calibration is None:
+        calibration = _calibrate(ctx, calibration_logs_n, _log_rate(log, plant), false_alarm)
+    elif dict(calibration.nominal) != ctx.nominal or calibration.alternatives != tuple(cands):
+        raise DiagnosisError(
+            "calibration: made for other healthy-value priors or candidates than this diagnosis"
+            " (calibrate with the same case, healthy_log and method)"
+        )
+    s2 = calibration.chi2_scale
+    if s2 > 1.0:
+        notes.append(
+            f"the healthy logs' mean reduced chi-square is {s2:.3g}: every chi-square is divided"
+            " by it (a misfit of the noise model common to all hypotheses is not evidence)"
+        )
+
+    failed: dict[tuple[str, ...], str] = {}
+    results = ctx.fit_all(log, sets, failed)
+    if failed:
+        notes.append(
+            f"{len(failed)} hypotheses could not be fitted and are left out: "
+            + "; ".join(f"{'+'.join(H)}: {m}" for H, m in list(failed.items())[:3])
+        )
+    stat = _glr(results) / s2
+    healthy_est = results[()]
+    results = {H: e for H, e in results.items() if len(H) <= max_faults}
+
+    from scipy.stats import norm
+
+    logz: dict[tuple[str, ...], float] = {}
+    lp = math.log(prior_probability)
+    lq = math.log1p(-prior_probability)
+    for H, e in results.items():
+        n = max(e.n_data, 1)
+        z = -0.5 * (e.chi2 + e.prior_chi2) / s2 - 0.5 * len(H) * math.log(n)
+        for f in H:
+            fe = e.faults[f]
+            if plant.fault(f).sign != "any":
+                raw = _raw_magnitude(e, f)
+                sd = fe.sd if (fe.sd > 0 and math.isfinite(fe.sd)) else abs(raw) + 1e-300
+                z += math.log(2.0) + float(norm.logcdf(raw / sd))
+        logz[H] = z
+    lpost = {H: z + len(H) * lp + (n_faults - len(H)) * lq for H, z in logz.items()}
+    mx = max(lpost.values())
+    w = {H: math.exp(v - mx) for H, v in lpost.items()}
+    tot = sum(w.values())
+    post = {H: v / tot for H, v in w.items()}
+    order = sorted(post, key=lambda H: (-post[H], len(H), H))
+
+    hyp_objs = []
+    for H in order:
+        e = results[H]
+        hyp_objs.append(
+            Hypothesis(
+                faults=H,
+                posterior=post[H],
+                log_evidence=logz[H],
+                sizes={f: (e.faults[f].magnitude, e.faults[f].sd) for f in H},
+                onsets={
+                    f: (
+                        None
+                        if e.faults[f].onset is None
+                        else (e.faults[f].onset, e.faults[f].onset_sd)
+                    )
+                    for f in H
+                },
+                adequate=e.adequate,
+                worst_residual=max(e.fit.values()) if e.fit else math.nan,
+                determined_by={f: e.faults[f].determined_by for f in H},
+            )
+        )
+    marginals = {f: float(sum(p for H, p in post.items() if f in H)) for f in cands}
+    cred: list[tuple[str, ...]] = []
+    acc = 0.0
+    for H in order:
+        cred.append(H)
+        acc += post[H]
+        if acc >= CREDIBLE - 1e-12:
+            break
+    best = order[0]
+    explained = results[best].adequate
+    if not explained:
+        notes.append(
+            f"not explained by the plant's faults: the most probable hypothesis"
+            f" ({'+'.join(best) or 'healthy'}) does not fit the log either ("
+            + results[best].inadequacy()
+            + ") The log may come from a fault outside the plant's model, a corrupted channel,"
+            " another test protocol, or more faults than max_faults."
+        )
+    if left_out:
+        notes.append(
+            f"{', '.join(left_out)}: not estimable by the {method} estimator, left out of the"
+            " hypotheses (the generic estimator, method='generic', can size them; it takes"
+            " minutes per hypothesis on this plant)"
+        )
+    if not fit_onsets:
+        notes.append(
+            "onsets not estimated: each fault is taken to act over the whole log (the reduced"
+            " model assumes it); a fault that began mid-log shows as a misfit"
+        )
+
+    # isolability: structural, and what this diagnosis could not separate
+    iso = structural(plant, list(sensors), count_mso=False)
+    iso_notes = list(iso.notes)
+    for c in iso.classes:
+        if len(c) > 1:
+            inside = [f for f in c if marginals.get(f, 0.0) > 0.05]
+            if inside:
+                iso_notes.append(
+                    f"{', '.join(inside)} in the structural class {'+'.join(c)}: no residual"
+                    " test separates its members; the posterior split among them rests on"
+                    " their time signatures in this log"
+                )
+    for i, a in enumerate(cred):
+        for b in cred[i + 1 :]:
+            if a and b and not (iso.hypotheses_isolable(a, b) or iso.hypotheses_isolable(b, a)):
+                iso_notes.append(
+                    f"{'+'.join(a)} and {'+'.join(b)} (both in the credible set) cannot be told"
+                    " apart structurally with these sensors"
+                )
+    seen = set()
+    for H in cred:
+        for nt in results[H].notes:
+            if ("act alike" in nt or "speed" in nt) and nt not in seen:
+                seen.add(nt)
+                iso_notes.append(f"{'+'.join(H) or 'healthy'}: {nt}")
+    isolability = {
+        "classes": [list(c) for c in iso.classes],
+        "matrix": {
+            fi: {fj: iso.matrix[i][j] for j, fj in enumerate(iso.faults)}
+            for i, fi in enumerate(iso.faults)
+        },
+        "convention": iso.convention,
+        "undetectable": list(iso.undetectable),
+        "notes": iso_notes,
+    }
+    detection = Detection(
+        statistic=stat,
+        threshold=calibration.threshold,
+        design_false_alarm_rate=calibration.false_alarm,
+        p_healthy=post[()],
+        calibration=calibration.statistics,
+        method=(
+            "statistic: the generalised likelihood ratio of the best single fault against the"
+            " healthy plant (the drop of the fit's chi-square, normalised bin-mean residuals plus"
+            f" prior residuals, {healthy_est.n_data} data); threshold: " + calibration.method
+        ),
+    )
+    priors = {
+        "fault_prior_probability": prior_probability,
+        "hypothesis_prior": "pi^|H| (1 - pi)^(n - |H|), normalised over the hypotheses fitted",
+        "size_prior": (
+            "unit-information (BIC): each fault's size prior carries one datum's information;"
+            " half-normal for a sign-restricted fault"
+        ),
+        "healthy_values": "uniform nominal +- tolerance (the estimator's priors)",
+        "candidates": cands,
+        "max_faults": max_faults,
+        "chi2_scale": s2,
+    }
+    return Diagnosis(
+        scenario=case.name,
+        plant=plant.name,
+        method=method,
+        detection=detection,
+        hypotheses=tuple(hyp_objs),
+        marginals=marginals,
+        map=best if explained else None,
+        credible_set=tuple(cred),
+        isolability=isolability,
+        explained=explained,
+        priors=priors,
+        notes=tuple(notes),
+        seconds=time.perf_counter() - t_start,
+        estimates={"+".join(H) or "healthy": e for H, e in results.items()},
+    )
+
+
+def _raw_magnitude(e: Estimate, fid: str) -> float:
+    """The fitted size before clipping at zero (a linked fault: (effective - healthy)/sign)."""
+    fe = e.faults[fid]
+    if fe.parameter is not None and fid in e._links:
+        _, sign = e._links[fid]
+        return (fe.effective - fe.healthy) / sign
+    if fid in e.names:
+        return float(e.x[e.names.index(fid)])
+    return fe.magnitude

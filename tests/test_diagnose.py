@@ -1,0 +1,201 @@
+"""Diagnosis from a log: detection, isolation over fault sets, novelty, the CLI.
+
+The logs are simulated (the motor's Table 2 test shortened to 300 s with the load step at
+150 s, the paper's sensor noise) and handed over as measured channels only.  One detection
+calibration (4 simulated healthy logs) serves every motor diagnosis of the module; the
+threshold is never below the Wilks-Bonferroni bound, so 4 logs suffice for a test.
+
+Why these faults: FMF1 at 30 k_r0 (the paper's size) is far above its minimum detectable size
+and isolable from every other fault with the sensors u, i, theta, T_h, so the posterior of
+{FMF1} must exceed 0.9; a log from outside the plant's model must make every hypothesis fail
+the adequacy check and the answer be "not explained"; the out-of-model log tested is a load
+step 5 s later than declared.  A 3 % gain error of the
+current sensor is NOT caught on this short log: it passes for a brush drop (pinned below).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import pytest
+from typer.testing import CliRunner
+
+from counterfault.abduction.log import Channel, Log
+from counterfault.cli import app
+from counterfault.diagnosis.diagnose import (
+    Diagnosis,
+    DiagnosisError,
+    calibrate,
+    diagnose,
+)
+from counterfault.io.scenario import load_scenario
+from counterfault.scm.interventions import Fault
+from counterfault.sim.engine import simulate
+
+KEYS = {"detection", "hypotheses", "marginals", "map", "credible_set", "isolability"}
+KEYS |= {"explained"}
+
+
+def _short():
+    sc = load_scenario("overheating")
+    load = sc.load.model_copy(update={"time": 150.0})
+    return sc.model_copy(update={"duration": 300.0, "load": load})
+
+
+def _run(case, faults, seed=None):
+    res = simulate(
+        case.plant,
+        [replace(case.factual, faults=tuple(faults))],
+        controller=case.controller,
+        exogenous=case.exogenous,
+        options=replace(case.options, record_rate=1000.0),
+        sensors=case.sensors,
+        seeds=(case.seed if seed is None else seed,),
+        nominal=case.nominal,
+    )
+    return res, Log.from_result(res, 0)
+
+
+@pytest.fixture(scope="module")
+def case():
+    return _short().case()
+
+
+@pytest.fixture(scope="module")
+def cal(case):
+    return calibrate(case, calibration_logs_n=4, rate=1000.0)
+
+
+@pytest.fixture(scope="module")
+def fmf1(case):
+    return _run(case, [Fault("FMF1", 30.0 * case.nominal["k_r"])])
+
+
+def test_a_healthy_log_is_not_detected_and_healthy_is_most_probable(case, cal):
+    _, log = _run(case, [], seed=11)
+    d = diagnose(case, log, max_faults=1, calibration=cal)
+    assert not d.detection.detected, d.detection
+    assert d.explained and d.map == ()
+    assert d.detection.p_healthy > 0.5
+    assert max(d.marginals.values()) < 0.5
+
+
+def test_a_single_fault_is_detected_and_isolated(case, cal, fmf1):
+    d = diagnose(case, fmf1[1], max_faults=2, calibration=cal)
+    assert d.detection.detected and d.detection.statistic > 10 * d.detection.threshold
+    assert d.explained and d.map == ("FMF1",)
+    top = d.hypotheses[0]
+    assert top.faults == ("FMF1",) and top.posterior > 0.9 and top.adequate
+    size, sd = top.sizes["FMF1"]
+    assert abs(size - 30.0 * case.nominal["k_r"]) <= 3.0 * sd
+    assert d.marginals["FMF1"] > 0.9 and d.credible_set[0] == ("FMF1",)
+    # 1 healthy + 6 single + 15 pairs among the six faults the reduced model can size
+    assert len(d.hypotheses) == 22
+    assert abs(sum(h.posterior for h in d.hypotheses) - 1.0) < 1e-9
+    assert any("FMF3, FMF4" in n for n in d.notes)  # what was left out is said
+    assert any("whole log" in n for n in d.notes)  # and that onsets were not estimated
+    # the JSON: the issue's keys, serialisable
+    j = json.loads(json.dumps(d.to_dict()))
+    assert KEYS <= set(j)
+    assert set(j["detection"]) >= {"statistic", "threshold", "design_false_alarm_rate"} | {
+        "p_healthy"
+    }
+    assert j["detection"]["design_false_alarm_rate"] == 0.01
+    h = j["hypotheses"][0]
+    assert set(h) >= {"faults", "posterior", "log_evidence", "sizes", "onsets", "adequate"}
+    assert set(j["isolability"]) >= {"classes", "matrix", "notes"}
+    assert j["map"] == ["FMF1"]
+    assert "FMF1" in repr(d) and "<b>" in d._repr_html_()
+
+
+def test_a_log_from_outside_the_model_is_not_explained(case, cal):
+    # the load stepped 5 s later than the protocol declares: no fault of the plant moves the
+    # current for 5 s and back, so no hypothesis fits and none is offered as the answer
+    sc = _short()
+    late = sc.model_copy(update={"load": sc.load.model_copy(update={"time": 155.0})}).case()
+    _, log = _run(late, [])
+    d = diagnose(case, log, max_faults=1, calibration=cal)
+    assert d.detection.detected
+    assert not d.explained and d.map is None
+    assert not any(h.adequate for h in d.hypotheses)
+    assert "not explained by the plant's faults" in d.verdict()
+    assert any("not explained by the plant's faults" in n for n in d.notes)
+    assert d.to_dict()["explained"] is False and d.to_dict()["map"] is None
+
+
+def test_a_current_sensor_gain_error_is_taken_for_a_brush_drop_on_a_short_log(case, cal):
+    # a known limit, pinned so that a change shows: on 300 s at one speed a 3 % gain error
+    # of the current sensor looks like a brush drop (FEF2) and the fit explains the log
+    _, log = _run(case, [])
+    c = log.channels["i"]
+    bad = replace(log, channels={**log.channels, "i": Channel(c.t, 1.03 * c.values, c.unit)})
+    d = diagnose(case, bad, max_faults=1, calibration=cal)
+    assert d.detection.detected and d.map == ("FEF2",)
+
+
+def test_bad_arguments_are_refused_naming_them(case, cal, fmf1):
+    log = fmf1[1]
+    with pytest.raises(DiagnosisError, match="max_faults 9: plant 'dc_motor' has only 8"):
+        diagnose(case, log, max_faults=9, calibration=cal)
+    with pytest.raises(DiagnosisError, match=r"sensors \['nope'\]"):
+        diagnose(case, log, sensors=["nope"], calibration=cal)
+    with pytest.raises(DiagnosisError, match="prior_probability"):
+        diagnose(case, log, prior_probability=1.5, calibration=cal)
+    with pytest.raises(DiagnosisError, match="at least 3 simulated healthy logs"):
+        diagnose(case, log, calibration_logs_n=2)
+    short = replace(case, options=replace(case.options, duration=5.0))
+    with pytest.raises(DiagnosisError, match="at least 10 are needed"):
+        diagnose(short, log, calibration=cal)
+    with pytest.raises(DiagnosisError, match="only the generic estimator"):
+        diagnose(case, log, fit_onsets=True, calibration=cal)
+    other = replace(cal, nominal={**cal.nominal, "k": 1.0})
+    with pytest.raises(DiagnosisError, match="calibration: made for other"):
+        diagnose(case, log, calibration=other)
+    with pytest.raises(ValueError, match="posteriors must sum to 1"):
+        d = diagnose(case, log, max_faults=0, calibration=cal)
+        replace(d, hypotheses=tuple(replace(h, posterior=0.5) for h in d.hypotheses) * 3)
+    assert isinstance(d, Diagnosis)
+
+
+def _short_toml() -> str:
+    import re
+
+    from counterfault.io.builtin import builtin_path
+
+    text = builtin_path("overheating").read_text()
+    text = re.sub(r"(?m)^duration = .*$", "duration = 300.0", text)
+    text = re.sub(r"(?m)^time = 600.0.*$", "time = 150.0", text)
+    assert "duration = 300.0" in text and "time = 150.0" in text
+    return text
+
+
+def test_cli_diagnose_writes_json_and_refuses_bad_input(tmp_path, fmf1):
+    res, _ = fmf1
+    traj = tmp_path / "log.parquet"
+    res.frame(0).to_parquet(traj)
+    scen = tmp_path / "short.toml"
+    scen.write_text(_short_toml())
+    runner = CliRunner()
+    for args, why in [
+        (["--max-faults", "9"], "has only 8 faults"),
+        (["--calibration-logs", "1"], "at least 3"),
+    ]:
+        bad = tmp_path / "bad"
+        r = runner.invoke(app, ["diagnose", str(scen), str(traj), *args, "--out", str(bad)])
+        assert r.exit_code == 2, r.output
+        assert why in r.output and "Traceback" not in r.output
+        assert not bad.exists()  # nothing written
+    # the built-in scenario lasts 1200 s: a 300 s log is too short for it
+    r = runner.invoke(app, ["diagnose", "overheating", str(traj)])
+    assert r.exit_code == 2 and "Traceback" not in r.output
+    out = tmp_path / "out"
+    r = runner.invoke(
+        app,
+        ["diagnose", str(scen), str(traj), "--max-faults", "1", "--calibration-logs", "3"]
+        + ["--json", "--out", str(out)],
+    )
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert KEYS <= set(d) and d["map"] == ["FMF1"] and d["explained"]
+    assert (out / "diagnosis.json").exists() and (out / "diagnosis.txt").exists()
