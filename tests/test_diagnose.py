@@ -24,7 +24,6 @@ from typer.testing import CliRunner
 from counterfault.abduction.log import Channel, Log
 from counterfault.cli import app
 from counterfault.diagnosis.diagnose import (
-    Diagnosis,
     DiagnosisError,
     calibrate,
     diagnose,
@@ -81,8 +80,7 @@ def test_a_healthy_log_is_not_detected_and_healthy_is_most_probable(case, cal):
     assert max(d.marginals.values()) < 0.5
 
 
-def test_a_single_fault_is_detected_and_isolated(case, cal, fmf1):
-    d = diagnose(case, fmf1[1], max_faults=2, calibration=cal)
+def _check_fmf1(case, d, n_hypotheses):
     assert d.detection.detected and d.detection.statistic > 10 * d.detection.threshold
     assert d.explained and d.map == ("FMF1",)
     top = d.hypotheses[0]
@@ -90,9 +88,14 @@ def test_a_single_fault_is_detected_and_isolated(case, cal, fmf1):
     size, sd = top.sizes["FMF1"]
     assert abs(size - 30.0 * case.nominal["k_r"]) <= 3.0 * sd
     assert d.marginals["FMF1"] > 0.9 and d.credible_set[0] == ("FMF1",)
-    # 1 healthy + 6 single + 15 pairs among the six faults the reduced model can size
-    assert len(d.hypotheses) == 22
+    assert len(d.hypotheses) == n_hypotheses
     assert abs(sum(h.posterior for h in d.hypotheses) - 1.0) < 1e-9
+
+
+def test_a_single_fault_is_detected_and_isolated(case, cal, fmf1):
+    d = diagnose(case, fmf1[1], max_faults=1, calibration=cal)
+    # 1 healthy + the six faults the reduced model can size
+    _check_fmf1(case, d, 7)
     assert any("FMF3, FMF4" in n for n in d.notes)  # what was left out is said
     assert any("whole log" in n for n in d.notes)  # and that onsets were not estimated
     # the JSON: the keys, serialisable
@@ -107,6 +110,15 @@ def test_a_single_fault_is_detected_and_isolated(case, cal, fmf1):
     assert set(j["isolability"]) >= {"classes", "matrix", "notes"}
     assert j["map"] == ["FMF1"]
     assert "FMF1" in repr(d) and "<b>" in d._repr_html_()
+    with pytest.raises(ValueError, match="posteriors must sum to 1"):
+        replace(d, hypotheses=d.hypotheses * 2)
+
+
+@pytest.mark.slow
+def test_a_single_fault_is_isolated_among_the_pairs(case, cal, fmf1):
+    d = diagnose(case, fmf1[1], max_faults=2, calibration=cal)
+    # 1 healthy + 6 single + 15 pairs among the six faults the reduced model can size
+    _check_fmf1(case, d, 22)
 
 
 def test_a_log_from_outside_the_model_is_not_explained(case, cal):
@@ -152,10 +164,6 @@ def test_bad_arguments_are_refused_naming_them(case, cal, fmf1):
     other = replace(cal, nominal={**cal.nominal, "k": 1.0})
     with pytest.raises(DiagnosisError, match="calibration: made for other"):
         diagnose(case, log, calibration=other)
-    with pytest.raises(ValueError, match="posteriors must sum to 1"):
-        d = diagnose(case, log, max_faults=0, calibration=cal)
-        replace(d, hypotheses=tuple(replace(h, posterior=0.5) for h in d.hypotheses) * 3)
-    assert isinstance(d, Diagnosis)
 
 
 def _short_toml() -> str:
@@ -199,3 +207,23 @@ def test_cli_diagnose_writes_json_and_refuses_bad_input(tmp_path, fmf1):
     d = json.loads(r.stdout)
     assert KEYS <= set(d) and d["map"] == ["FMF1"] and d["explained"]
     assert (out / "diagnosis.json").exists() and (out / "diagnosis.txt").exists()
+
+
+def test_verdicts_mixed_over_the_diagnosis(case, cal, fmf1):
+    from counterfault.diagnosis.mixed import explain_over_diagnosis
+
+    log = fmf1[1]
+    d = diagnose(case, log, max_faults=1, calibration=cal)
+    mx = explain_over_diagnosis(case, log, diagnosis=d, samples=2)
+    assert abs(sum(mx.weights.values()) - 1.0) < 1e-9 and mx.left_out < 0.05
+    assert set(mx.weights) <= {"+".join(H) or "healthy" for H in d.credible_set}
+    keys = {(v.removed, v.symptom) for v in mx.verdicts}
+    assert {(tuple(S), "winding_overheat") for S in case.removals} <= keys
+    for v in mx.verdicts:
+        assert v.probability == pytest.approx(sum(w * p for w, p in v.per_hypothesis.values()))
+    # the FMF1 hypothesis' own verdicts are the mixed ones' main term
+    single = mx.explanations["FMF1"]
+    got = {(tuple(p.verdict.removed), p.verdict.symptom): p.probability for p in single.verdicts}
+    v = next(v for v in mx.verdicts if v.removed == ("FMF1",) and v.symptom == "winding_overheat")
+    assert v.per_hypothesis["FMF1"][1] == got[(("FMF1",), "winding_overheat")]
+    assert json.loads(json.dumps(mx.to_dict()))["verdicts"]

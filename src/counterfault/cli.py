@@ -339,12 +339,21 @@ def explain(
         Path | None,
         typer.Option(help="log of the same test while healthy: the healthy-value prior"),
     ] = None,
+    candidates: Annotated[
+        str | None,
+        typer.Option(
+            help="with --log: 'auto' (diagnose the log, mix the verdicts over its hypotheses)"
+            " or comma-separated faults of the scenario (the candidate set)"
+        ),
+    ] = None,
     html: HtmlOpt = True,
 ) -> None:
     """Counterfactual fault removal: table of scores, events and verdicts per symptom.
 
     With --log the factual plant (effective parameters, hidden T_w, fault sizes) is first
     estimated from the measured log, and each verdict gains a probability over the estimate.
+    With --candidates auto the log is diagnosed first and the verdicts mixed over the
+    diagnosis' credible hypotheses.
     """
     _check_out(out_dir)
     pending: list[Any] | None = [] if html else None
@@ -354,6 +363,27 @@ def explain(
             raise ValueError(
                 f"{scenario}: the scenario has no [analysis] section (which worlds to compare)"
             )
+        if candidates is not None and log is None:
+            raise ValueError("--candidates needs --log")
+        if candidates is not None and candidates.strip() != "auto":
+            from counterfault.diagnosis.mixed import candidate_scenario
+
+            sc = candidate_scenario(sc, candidates)
+        elif candidates is not None:
+            from counterfault.diagnosis.mixed import explain_auto_cli
+
+            result = explain_auto_cli(
+                sc,
+                _read_log(sc, log, columns),
+                healthy_log and _read_log(sc, healthy_log, columns),
+                samples,
+                out_dir,
+                as_json,
+                out,
+            )
+            if as_json:
+                print(_dumps(result))
+            return
         if log is not None:
             if dt is not None:
                 raise ValueError("--dt cannot be combined with --log (the log fixes the run)")
