@@ -227,3 +227,52 @@ def test_verdicts_mixed_over_the_diagnosis(case, cal, fmf1):
     v = next(v for v in mx.verdicts if v.removed == ("FMF1",) and v.symptom == "winding_overheat")
     assert v.per_hypothesis["FMF1"][1] == got[(("FMF1",), "winding_overheat")]
     assert json.loads(json.dumps(mx.to_dict()))["verdicts"]
+
+
+def test_cli_explain_candidates_refuses_unknown_faults(tmp_path, fmf1):
+    res, _ = fmf1
+    traj = tmp_path / "log.parquet"
+    res.frame(0).to_parquet(traj)
+    scen = tmp_path / "short.toml"
+    scen.write_text(_short_toml())
+    r = CliRunner().invoke(app, ["explain", str(scen), "--candidates", "auto"])
+    assert r.exit_code == 2 and "--candidates needs --log" in r.output
+    r = CliRunner().invoke(
+        app, ["explain", str(scen), "--log", str(traj), "--candidates", "FEF4,NOPE"]
+    )
+    assert r.exit_code == 2 and "NOPE" in r.output and "Traceback" not in r.output
+
+
+@pytest.mark.slow
+def test_a_three_tank_leak_is_found_with_its_onset():
+    # the generic estimator with onsets: about 6 minutes on 2 busy cores (600 s, 3 healthy
+    # logs, single faults)
+    import sys
+
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover
+        import tomli as tomllib
+    from counterfault.io.builtin import builtin_path
+    from counterfault.io.scenario import parse_scenario
+
+    data = tomllib.loads(builtin_path("three-tank").read_text())
+    data["faults"] = [{"id": "F_L3", "relative": 0.4, "start": 200.0}]
+    data["duration"] = 600.0
+    data.pop("robustness", None)
+    case = parse_scenario(data).case()
+    res = simulate(
+        case.plant,
+        [case.factual],
+        controller=case.controller,
+        exogenous=case.exogenous,
+        options=replace(case.options, record_rate=10.0),
+        sensors=case.sensors,
+        seeds=(case.seed,),
+        nominal=case.nominal,
+    )
+    d = diagnose(case, Log.from_result(res, 0), max_faults=1, calibration_logs_n=3)
+    assert d.method == "generic" and d.detection.detected
+    assert d.map == ("F_L3",) and d.hypotheses[0].posterior > 0.9
+    onset, sd = d.hypotheses[0].onsets["F_L3"]
+    assert abs(onset - 200.0) <= max(3.0 * sd, 0.5)

@@ -231,7 +231,7 @@ class Diagnosis:
                 for f, (m, s) in h.sizes.items()
             )
             ok = "adequate" if h.adequate else f"NOT adequate (worst {h.worst_residual:.3g})"
-            out.append(f"  {h.posterior:7.4f}  {h.log_evidence:12.2f}  {h.label:<12} {sizes}  {ok}")
+            out.append(f"  {h.posterior:7.4f}  {h.log_evidence:12.6g}  {h.label:<12} {sizes}  {ok}")
         if len(self.hypotheses) > max_rows:
             out.append(f"  ... {len(self.hypotheses) - max_rows} more")
         marg = ", ".join(f"{f} {p:.3f}" for f, p in self.marginals.items())
