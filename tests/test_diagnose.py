@@ -2,8 +2,8 @@
 
 The logs are simulated (the motor's Table 2 test shortened to 300 s with the load step at
 150 s, the paper's sensor noise) and handed over as measured channels only.  One detection
-calibration (4 simulated healthy logs) serves every motor diagnosis of the module; the
-threshold is never below the Wilks-Bonferroni bound, so 4 logs suffice for a test.
+calibration (3 simulated healthy logs) serves every motor diagnosis of the module; the
+threshold is never below the Wilks-Bonferroni bound, so 3 logs suffice for a test.
 
 Why these faults: FMF1 at 30 k_r0 (the paper's size) is far above its minimum detectable size
 and isolable from every other fault with the sensors u, i, theta, T_h, so the posterior of
@@ -63,7 +63,7 @@ def case():
 
 @pytest.fixture(scope="module")
 def cal(case):
-    return calibrate(case, calibration_logs_n=4, rate=1000.0)
+    return calibrate(case, calibration_logs_n=3, rate=1000.0)
 
 
 @pytest.fixture(scope="module")

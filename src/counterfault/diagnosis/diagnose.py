@@ -430,7 +430,10 @@ class _Ctx:
         bin_width: float,
         adequacy_limit: float,
         progress: Callable[[int, int], None] | None = None,
+        sensors: Sequence[str] | None = None,
     ) -> None:
+        from counterfault.diagnosis.isolability import structural
+
         plant = self.plant = case.plant
         self.case = case
         n_bins = int(math.floor(case.options.duration / bin_width + 1e-9))
@@ -440,6 +443,21 @@ class _Ctx:
                 " at least 10 are needed to fit and to calibrate the detection threshold"
             )
         self.cands, self.left_out, self.method = _estimable(case, method)
+        all_sensors = [s.name for s in plant.sensors]
+        self.sensors = list(all_sensors if sensors is None else sensors)
+        bad = [s for s in self.sensors if s not in all_sensors]
+        if bad:
+            raise DiagnosisError(f"sensors {bad}: not sensors of {plant.name} ({all_sensors})")
+        self.iso = structural(plant, self.sensors, count_mso=False)
+        self.notes: list[str] = []
+        # pruned by the structure: a fault no residual reacts to cannot be told from health
+        undetectable = [f for f in self.cands if f in self.iso.undetectable]
+        if undetectable:
+            self.cands = [f for f in self.cands if f not in undetectable]
+            self.notes.append(
+                f"{', '.join(undetectable)}: structurally undetectable with the sensors"
+                f" {self.sensors}: left out of the hypotheses (no log of this test can show them)"
+            )
         if fit_onsets is None:
             fit_onsets = self.method == "generic"
         if fit_onsets and self.method != "generic":
@@ -462,7 +480,6 @@ class _Ctx:
         self.progress = progress
         self.done = 0
         self.total = 1
-        self.notes: list[str] = []
         if healthy_log is not None:
             ref = self.fit((), healthy_log)
             if not ref.adequate:
@@ -568,6 +585,7 @@ def calibrate(
     calibration_logs_n: int = CALIBRATION_LOGS,
     rate: float,
     healthy_log: Any = None,
+    sensors: Sequence[str] | None = None,
     method: str = "auto",
     fit_onsets: bool | None = None,
     tolerances: Mapping[str, float] | None = None,
@@ -586,6 +604,7 @@ def calibrate(
         tolerances=tolerances,
         bin_width=bin_width,
         adequacy_limit=adequacy_limit,
+        sensors=sensors,
     )
     return _calibrate(ctx, calibration_logs_n, rate, false_alarm)
 
@@ -618,9 +637,9 @@ def diagnose(
     threshold, or ``calibration`` one made by :func:`calibrate` for this test; ``method``:
     the estimator ("auto": the plant's reduced model where it has one); ``fit_onsets``:
     estimate each fault's onset (default: where the estimator can, i.e. the generic one);
-    ``sensors``: the sensors for the isolability analysis (default: the log's).
+    ``sensors``: the sensors of the isolability analysis and of the structural pruning (a
+    fault no residual of theirs reacts to is left out; default: the log's).
     """
-    from counterfault.diagnosis.isolability import structural
 
     t_start = time.perf_counter()
     plant = case.plant
@@ -636,12 +655,8 @@ def diagnose(
         isinstance(prior_probability, (int, float)) and 0.0 < prior_probability < 1.0
     ):
         raise DiagnosisError(f"prior_probability must be in (0, 1), got {prior_probability!r}")
-    all_sensors = [s.name for s in plant.sensors]
     if sensors is None:
-        sensors = [s for s in all_sensors if s in log.channels]
-    bad = [s for s in sensors if s not in all_sensors]
-    if bad:
-        raise DiagnosisError(f"sensors {bad}: not sensors of {plant.name} ({all_sensors})")
+        sensors = [s.name for s in plant.sensors if s.name in log.channels]
     ctx = _Ctx(
         case,
         healthy_log=healthy_log,
@@ -651,6 +666,7 @@ def diagnose(
         bin_width=bin_width,
         adequacy_limit=adequacy_limit,
         progress=progress,
+        sensors=sensors,
     )
     cands, left_out, method, fit_onsets = ctx.cands, ctx.left_out, ctx.method, ctx.fit_onsets
     notes = ctx.notes
@@ -759,7 +775,7 @@ def diagnose(
         )
 
     # isolability: structural, and what this diagnosis could not separate
-    iso = structural(plant, list(sensors), count_mso=False)
+    iso = ctx.iso
     iso_notes = list(iso.notes)
     for c in iso.classes:
         if len(c) > 1:
