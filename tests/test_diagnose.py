@@ -98,6 +98,8 @@ def test_a_single_fault_is_detected_and_isolated(case, cal, fmf1):
     _check_fmf1(case, d, 7)
     assert any("FMF3, FMF4" in n for n in d.notes)  # what was left out is said
     assert any("whole log" in n for n in d.notes)  # and that onsets were not estimated
+    # a demagnetisation inside the +-25 % tolerance of k cannot show: said, not taken as absence
+    assert any("FEF4" in n and "no evidence of absence" in n for n in d.notes)
     # the JSON: the keys, serialisable
     j = json.loads(json.dumps(d.to_dict()))
     assert KEYS <= set(j)

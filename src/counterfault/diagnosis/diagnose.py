@@ -762,6 +762,16 @@ def diagnose(
             + ") The log may come from a fault outside the plant's model, a corrupted channel,"
             " another test protocol, or more faults than max_faults."
         )
+    weak = [
+        f for f in cands if (f,) in results and results[(f,)].faults[f].determined_by == "prior"
+    ]
+    if weak:
+        notes.append(
+            f"{', '.join(weak)}: each one's size rests on the healthy-value prior of the"
+            " parameter it shifts (nominal +- tolerance): a fault inside that tolerance cannot"
+            " be told from a healthy plant on this log, so a low P(active) is no evidence of"
+            " absence; a healthy reference log (healthy_log, --healthy-log) narrows the prior"
+        )
     if left_out:
         notes.append(
             f"{', '.join(left_out)}: not estimable by the {method} estimator, left out of the"
