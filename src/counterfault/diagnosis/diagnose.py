@@ -762,6 +762,13 @@ def diagnose(
             + ") The log may come from a fault outside the plant's model, a corrupted channel,"
             " another test protocol, or more faults than max_faults."
         )
+    diverged = ["+".join(H) for H, e in results.items() if not e.chi2 < 1e20]
+    if diverged:
+        notes.append(
+            f"{', '.join(diverged)}: the fit left the plant's physical range (a trial world"
+            " diverged and its residuals were set to 1e12): these hypotheses are not supported,"
+            " but their fit is no estimate either"
+        )
     weak = [
         f for f in cands if (f,) in results and results[(f,)].faults[f].determined_by == "prior"
     ]
