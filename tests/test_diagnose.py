@@ -278,3 +278,14 @@ def test_a_three_tank_leak_is_found_with_its_onset():
     assert d.map == ("F_L3",) and d.hypotheses[0].posterior > 0.9
     onset, sd = d.hypotheses[0].onsets["F_L3"]
     assert abs(onset - 200.0) <= max(3.0 * sd, 0.5)
+
+
+def test_the_api_diagnoses_a_frame(fmf1, cal):
+    import counterfault as cf
+
+    d = cf.diagnose(_short(), fmf1[0].frame(0), max_faults=0, calibration=cal)
+    assert isinstance(d, cf.Diagnosis) and len(d.hypotheses) == 1
+    # with no fault allowed, the FMF1 log is detected: the healthy fit, which matches the data
+    # only with k_r 30 times its nominal value, is no explanation
+    assert d.detection.detected and not d.explained and d.map is None
+    assert any("a fault is detected, yet the healthy plant" in n for n in d.notes)

@@ -29,6 +29,8 @@ _API = {
     "abduce": "counterfault.api",
     "explain_log": "counterfault.abduction.counterfactual",
     "isolability": "counterfault.api",
+    "diagnose": "counterfault.api",
+    "Diagnosis": "counterfault.diagnosis.diagnose",
     "IsolabilityResult": "counterfault.diagnosis.isolability",
     "simulate": "counterfault.api",
     "attribute": "counterfault.api",
@@ -61,10 +63,19 @@ if TYPE_CHECKING:  # what the lazy names are, for type checkers and editors
     from counterfault.abduction.counterfactual import LogExplanation, explain_log
     from counterfault.abduction.estimate import Estimate
     from counterfault.abduction.log import Log
-    from counterfault.api import abduce, attribute, case_of, explain, isolability, simulate
+    from counterfault.api import (
+        abduce,
+        attribute,
+        case_of,
+        diagnose,
+        explain,
+        isolability,
+        simulate,
+    )
     from counterfault.attribution.analysis import Attribution
     from counterfault.attribution.coalitions import AttributionSetup
     from counterfault.control.controller import OpenLoop, PIController
+    from counterfault.diagnosis.diagnose import Diagnosis
     from counterfault.diagnosis.isolability import IsolabilityResult
     from counterfault.io.plantfile import PlantFileError, load_plant, plant_from_data
     from counterfault.io.scenario import (

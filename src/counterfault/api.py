@@ -32,6 +32,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from counterfault.abduction.log import Log
     from counterfault.attribution.analysis import Attribution
     from counterfault.attribution.coalitions import AttributionSetup
+    from counterfault.diagnosis.diagnose import Diagnosis
     from counterfault.diagnosis.isolability import IsolabilityResult
     from counterfault.scm.model import Plant
     from counterfault.sim.result import BatchResult
@@ -319,6 +320,58 @@ def abduce(
     if healthy_log is not None:
         opts["healthy_log"] = _log_of(healthy_log, case, columns, "healthy_log")
     return _abduce(case, _log_of(log, case, columns), **opts)
+
+
+def diagnose(
+    scenario: ScenarioLike,
+    log: LogLike,
+    *,
+    columns: Any = None,
+    healthy_log: LogLike | None = None,
+    max_faults: int = 2,
+    **options: Any,
+) -> Diagnosis:
+    """Diagnose a measured log: is anything wrong, which of the plant's faults, and what the
+    sensors cannot tell apart (docs/diagnosis.md).
+
+    Parameters
+    ----------
+    scenario : Case, Scenario, str or os.PathLike
+        The test protocol (its faults are ignored: every fault of the plant is a candidate).
+    log : Log, pandas.DataFrame, str or os.PathLike
+        The measured log, read as :func:`abduce` reads it.
+    columns : str, os.PathLike or ColumnMap, optional
+        The column map of a foreign log.
+    healthy_log : same forms as ``log``, optional
+        A log of the same test while healthy: its estimate becomes the healthy-value prior.
+    max_faults : int, default 2
+        The largest fault set tried.
+    **options
+        As :func:`counterfault.diagnosis.diagnose.diagnose` (``prior_probability``,
+        ``calibration_logs_n``, ``calibration``, ``method``, ...); the scenario's
+        ``[abduction]`` section gives ``tolerances``, ``bin_width``, ``adequacy_limit``.
+
+    Returns
+    -------
+    Diagnosis
+        Detection, hypotheses with posteriors, marginals, the most probable set, the 95 %
+        credible set, isolability, ``explained``.
+
+    Examples
+    --------
+    >>> import counterfault as cf
+    >>> d = cf.diagnose("overheating", "log.parquet")   # doctest: +SKIP
+    >>> d.map                                           # doctest: +SKIP
+    ('FMF1',)
+    """
+    from counterfault.diagnosis.diagnose import diagnose as _diagnose
+
+    source = _scenario(scenario)
+    case = case_of(source)
+    opts = _abduction_options(source) | options
+    if healthy_log is not None:
+        opts["healthy_log"] = _log_of(healthy_log, case, columns, "healthy_log")
+    return _diagnose(case, _log_of(log, case, columns), max_faults=max_faults, **opts)
 
 
 @overload

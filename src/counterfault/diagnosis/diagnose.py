@@ -754,6 +754,14 @@ def diagnose(
             break
     best = order[0]
     explained = results[best].adequate
+    if explained and not best and stat > calibration.threshold:
+        # the healthy fit matches the data only with parameters far outside their tolerance
+        explained = False
+        notes.append(
+            "a fault is detected, yet the healthy plant is the most probable of the hypotheses"
+            f" tried (up to {max_faults} faults): it fits only with parameters far outside"
+            " their tolerance; not explained by the hypotheses tried"
+        )
     if not explained:
         notes.append(
             f"not explained by the plant's faults: the most probable hypothesis"
