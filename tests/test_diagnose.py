@@ -289,3 +289,19 @@ def test_the_api_diagnoses_a_frame(fmf1, cal):
     # only with k_r 30 times its nominal value, is no explanation
     assert d.detection.detected and not d.explained and d.map is None
     assert any("a fault is detected, yet the healthy plant" in n for n in d.notes)
+
+
+@pytest.mark.slow
+def test_cli_explain_with_an_explicit_candidate_set(tmp_path, fmf1):
+    res, _ = fmf1
+    traj = tmp_path / "log.parquet"
+    res.frame(0).to_parquet(traj)
+    scen = tmp_path / "short.toml"
+    scen.write_text(_short_toml())
+    r = CliRunner().invoke(
+        app,
+        ["explain", str(scen), "--log", str(traj), "--candidates", "FMF1", "--samples", "2"]
+        + ["--json", "--no-html"],
+    )
+    assert r.exit_code == 0, r.output
+    assert list(json.loads(r.stdout)["abduction"]["faults"]) == ["FMF1"]
