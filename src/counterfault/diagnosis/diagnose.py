@@ -40,7 +40,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
-from typing import Any
+from typing import Any, TypeVar, cast
 
 import numpy as np
 
@@ -55,6 +55,9 @@ CREDIBLE = 0.95
 CALIBRATION_LOGS = 20
 #: bytes of records one calibration engine call may hold (worlds are split beyond it)
 CALIBRATION_BYTES = 1.5e9
+
+
+_F = TypeVar("_F", bound=Callable[..., Any])
 
 
 class DiagnosisError(ValueError):
@@ -579,6 +582,27 @@ def _calibrate(ctx: _Ctx, n: int, rate: float, false_alarm: float) -> Calibratio
     )
 
 
+def _one_blas_thread(fn: _F) -> _F:
+    """Run ``fn`` with one BLAS thread: its fits are small least-squares problems (a few
+    thousand rows, about ten columns), fastest on one thread, and several threads spin
+    against each other on a busy machine (an SVD of 3600 x 11 measured at 100 ms with two
+    OpenBLAS threads on the shared 2-core machine, 1.5 ms with one; ``diagnose`` on the
+    1200 s overheating log 210 s against 78 s)."""
+    import functools
+
+    @functools.wraps(fn)
+    def run(*args: Any, **kw: Any) -> Any:
+        try:
+            from threadpoolctl import threadpool_limits
+        except ModuleNotFoundError:  # pragma: no cover - a declared dependency
+            return fn(*args, **kw)
+        with threadpool_limits(limits=1, user_api="blas"):
+            return fn(*args, **kw)
+
+    return cast(_F, run)
+
+
+@_one_blas_thread
 def calibrate(
     case: Any,
     *,
@@ -609,6 +633,7 @@ def calibrate(
     return _calibrate(ctx, calibration_logs_n, rate, false_alarm)
 
 
+@_one_blas_thread
 def diagnose(
     case: Any,
     log: Any,
