@@ -116,7 +116,6 @@ def test_a_single_fault_is_detected_and_isolated(case, cal, fmf1):
         replace(d, hypotheses=d.hypotheses * 2)
 
 
-@pytest.mark.slow
 def test_a_single_fault_is_isolated_among_the_pairs(case, cal, fmf1):
     d = diagnose(case, fmf1[1], max_faults=2, calibration=cal)
     # 1 healthy + 6 single + 15 pairs among the six faults the reduced model can size
@@ -291,7 +290,6 @@ def test_the_api_diagnoses_a_frame(fmf1, cal):
     assert any("a fault is detected, yet the healthy plant" in n for n in d.notes)
 
 
-@pytest.mark.slow
 def test_cli_explain_with_an_explicit_candidate_set(tmp_path, fmf1):
     res, _ = fmf1
     traj = tmp_path / "log.parquet"
