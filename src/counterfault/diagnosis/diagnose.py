@@ -483,6 +483,7 @@ class _Ctx:
         self.progress = progress
         self.done = 0
         self.total = 1
+        self.warned: set[tuple[str, ...]] = set()
         if healthy_log is not None:
             ref = self.fit((), healthy_log)
             if not ref.adequate:
@@ -508,6 +509,18 @@ class _Ctx:
         return replace(self.healthy, faults=faults)
 
     def fit(self, H: tuple[str, ...], lg: Any) -> Estimate:
+        import warnings
+
+        # a wrong hypothesis is often a degenerate fit (a ridge, a diverged trial world):
+        # its numerical warnings are expected, recorded and said in the notes, not raised
+        with warnings.catch_warnings(record=True) as caught, np.errstate(all="ignore"):
+            warnings.simplefilter("always", RuntimeWarning)
+            est = self._fit(H, lg)
+        if any(issubclass(w.category, RuntimeWarning) for w in caught):
+            self.warned.add(H)
+        return est
+
+    def _fit(self, H: tuple[str, ...], lg: Any) -> Estimate:
         from counterfault.abduction.estimate import abduce_problem
 
         return abduce_problem(
@@ -715,6 +728,7 @@ def diagnose(
         )
 
     failed: dict[tuple[str, ...], str] = {}
+    ctx.warned = set()  # the calibration's fits are not this log's
     results = ctx.fit_all(log, sets, failed)
     if failed:
         notes.append(
@@ -794,6 +808,13 @@ def diagnose(
             + results[best].inadequacy()
             + ") The log may come from a fault outside the plant's model, a corrupted channel,"
             " another test protocol, or more faults than max_faults."
+        )
+    warned = ["+".join(H) or "healthy" for H in results if H in ctx.warned]
+    if warned:
+        notes.append(
+            f"{', '.join(warned)}: their fits met numerical trouble (an overflow or a covariance"
+            " that is not positive definite: a direction the log does not determine); their"
+            " sds may be infinite"
         )
     diverged = ["+".join(H) for H, e in results.items() if not e.chi2 < 1e20]
     if diverged:
