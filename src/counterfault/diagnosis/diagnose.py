@@ -609,6 +609,10 @@ def _one_blas_thread(fn: _F) -> _F:
             from threadpoolctl import threadpool_limits
         except ModuleNotFoundError:  # pragma: no cover - a declared dependency
             return fn(*args, **kw)
+        # load scipy's own BLAS first: a limit reaches only the libraries loaded when it is set
+        import scipy.linalg  # noqa: F401
+        import scipy.optimize  # noqa: F401
+
         with threadpool_limits(limits=1, user_api="blas"):
             return fn(*args, **kw)
 
