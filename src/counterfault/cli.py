@@ -348,12 +348,21 @@ def explain(
         Path | None,
         typer.Option(help="log of the same test while healthy: the healthy-value prior"),
     ] = None,
+    candidates: Annotated[
+        str | None,
+        typer.Option(
+            help="with --log: 'auto' (diagnose the log, mix the verdicts over its hypotheses)"
+            " or comma-separated faults of the scenario (the candidate set)"
+        ),
+    ] = None,
     html: HtmlOpt = True,
 ) -> None:
     """Counterfactual fault removal: table of scores, events and verdicts per symptom.
 
     With --log the factual plant (effective parameters, hidden T_w, fault sizes) is first
     estimated from the measured log, and each verdict gains a probability over the estimate.
+    With --candidates auto the log is diagnosed first and the verdicts mixed over the
+    diagnosis' credible hypotheses.
     """
     _check_out(out_dir)
     pending: list[Any] | None = [] if html else None
@@ -363,6 +372,27 @@ def explain(
             raise ValueError(
                 f"{scenario}: the scenario has no [analysis] section (which worlds to compare)"
             )
+        if candidates is not None and log is None:
+            raise ValueError("--candidates needs --log")
+        if candidates is not None and candidates.strip() != "auto":
+            from counterfault.diagnosis.mixed import candidate_scenario
+
+            sc = candidate_scenario(sc, candidates)
+        elif candidates is not None:
+            from counterfault.diagnosis.mixed import explain_auto_cli
+
+            result = explain_auto_cli(
+                sc,
+                _read_log(sc, log, columns),
+                healthy_log and _read_log(sc, healthy_log, columns),
+                samples,
+                out_dir,
+                as_json,
+                out,
+            )
+            if as_json:
+                print(_dumps(result))
+            return
         if log is not None:
             if dt is not None:
                 raise ValueError("--dt cannot be combined with --log (the log fixes the run)")
@@ -715,6 +745,71 @@ def isolability(
         print(_dumps(result.to_dict()))
     else:
         render(result, out)
+
+
+@app.command()
+def diagnose(
+    scenario: Annotated[
+        str, typer.Argument(help="scenario TOML file or built-in name: the test protocol")
+    ],
+    log: Annotated[Path, typer.Argument(help="measured log (CSV or Parquet)")],
+    max_faults: Annotated[
+        int, typer.Option("--max-faults", help="largest fault set tried (hypotheses)")
+    ] = 2,
+    healthy_log: Annotated[
+        Path | None,
+        typer.Option(help="log of the same test while healthy: the healthy-value prior"),
+    ] = None,
+    columns: Annotated[
+        Path | None, typer.Option(help="column/unit map (TOML) for a foreign log")
+    ] = None,
+    calibration_logs: Annotated[
+        int, typer.Option(help="simulated healthy logs the detection threshold is set on")
+    ] = 20,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="print one JSON object on stdout")
+    ] = False,
+    out_dir: Annotated[
+        Path | None, typer.Option("--out", help="write diagnosis.json and diagnosis.txt here")
+    ] = None,
+) -> None:
+    """Diagnose a log: is anything wrong (a calibrated detection test), which of the plant's
+    faults (a posterior over fault sets up to --max-faults), and what the sensors cannot tell
+    apart.  The scenario gives the protocol; its faults are ignored (every fault of the plant
+    is a candidate)."""
+    from counterfault.diagnosis.diagnose import diagnose as _diagnose
+
+    _check_out(out_dir)
+    with _user_errors():
+        sc = _load(scenario)
+        case = sc.case()
+        lg = _read_log(sc, log, columns)
+        hl = _read_log(sc, healthy_log, columns) if healthy_log is not None else None
+        opts = _abduction_options(sc)
+        with _progress(f"{sc.name}: diagnosing {log.name}", not as_json) as cb:
+            result = _diagnose(
+                case,
+                lg,
+                max_faults=max_faults,
+                healthy_log=hl,
+                calibration_logs_n=calibration_logs,
+                tolerances=opts.get("tolerances"),
+                bin_width=opts.get("bin_width", 1.0),
+                adequacy_limit=opts.get("adequacy_limit", 3.0),
+                progress=cb,
+            )
+        lines = result.lines()
+        if out_dir is not None:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            (out_dir / "diagnosis.json").write_text(_dumps(result.to_dict()) + "\n")
+            (out_dir / "diagnosis.txt").write_text("\n".join(lines) + "\n")
+    if as_json:
+        print(_dumps(result.to_dict()))
+    else:
+        for line in lines:
+            out.print(line, highlight=False, markup=False)
+        if out_dir is not None:
+            out.print(f"  wrote {out_dir / 'diagnosis.json'}, {out_dir / 'diagnosis.txt'}")
 
 
 @app.command()
