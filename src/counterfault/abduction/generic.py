@@ -193,8 +193,9 @@ def _measured_bins(problem: Problem, channels: Sequence[str]) -> _Bins:
 
 
 def _record_rate(plant: Plant, channels: Sequence[str], dt: float) -> float:
-    """The slowest rate that samples every fitted channel as often as it is measured, at most
-    :data:`MAX_RECORD_RATE` (and a whole number of steps of ``dt``)."""
+    """The fastest fitted channel's rate, at most :data:`MAX_RECORD_RATE`, that is a whole
+    number of steps of ``dt`` (else the next slower channel's): every channel is sampled at
+    least as often as it is measured, up to that cap."""
     rates = sorted({plant.sensor(c).rate for c in channels})
     want = min(max(rates), MAX_RECORD_RATE)
     for r in [want] + rates[::-1]:
@@ -220,8 +221,9 @@ class _Model:
             duration=bins.n * bins.B, dt=problem.dt, record_rate=self.rate, t0=problem.t0
         )
         self.calls = 0
+        # the dt check on the first call (the start's worlds); a later trial that leaves the
+        # stable range diverges and is caught as a non-finite state
         self.checked = False
-        self._SimOptions = SimOptions
 
     def run(self, worlds: Sequence[World], extra: Sequence[str] = ()) -> dict[str, np.ndarray]:
         """Bin means (worlds x bins) of each fitted channel (``<sensor>_meas``, noise-free) and
