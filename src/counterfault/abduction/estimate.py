@@ -3,11 +3,14 @@
 The three steps of a counterfactual (DoWhy gcm's abduction -> action -> prediction) with a
 measured log in place of the simulated factual state:
 
-1. **abduction** (this module): a MAP output-error fit of the plant's *reduced model* (bin
-   means; for the motor ``counterfault.plants.dc_motor_abduction``) to the log with
-   ``scipy.optimize.least_squares`` (trf, ``x_scale="jac"``, log-parameters, prior residuals),
-   a Laplace covariance ``s^2 (J^T J)^-1`` (``s^2`` the reduced chi-square when above 1), and
-   the healthy values a removal needs from their priors;
+1. **abduction** (this module chooses the estimator, :func:`abduce_problem`; a plant without
+   a reduced model, or a candidate fault with a window or an onset to estimate, goes to the
+   generic one, :mod:`counterfault.abduction.generic`): here a MAP output-error fit of the
+   plant's *reduced model* (bin means; for the motor
+   ``counterfault.plants.dc_motor_abduction``, the plant's ``estimation.reduced_model``) with
+   ``scipy.optimize.least_squares`` (trf, ``x_scale="jac"``, log-parameters, prior residuals)
+   to the log, a Laplace covariance ``s^2 (J^T J)^-1`` (``s^2`` the reduced chi-square when
+   above 1), and the healthy values a removal needs from their priors;
 2. **action**: factual and removal worlds built from the estimate (the MAP and posterior
    samples) in :mod:`counterfault.abduction.counterfactual`;
 3. **prediction**: all of them stepped together by the engine, sharing inputs and noise.
