@@ -393,7 +393,9 @@ def test_validate_refuses_an_initial_load_or_sign_dead_end_exactly_when_explain_
 
 
 @pytest.mark.slow
-@settings(FUZZ, max_examples=40)
+# each replaced mechanism compiles a kernel of its own (~10-30 s): 40 cases took 1250 s on the
+# loaded 2-core machine, too much of CI's slow marker; 16 still draw every class several times
+@settings(FUZZ, max_examples=16)
 @given(physical_cases())
 def test_validate_refuses_every_physical_dead_end_exactly_when_explain_does(case):
     _check_physical(case)
