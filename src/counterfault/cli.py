@@ -359,8 +359,9 @@ def explain(
 ) -> None:
     """Counterfactual fault removal: table of scores, events and verdicts per symptom.
 
-    With --log the factual plant (effective parameters, hidden T_w, fault sizes) is first
-    estimated from the measured log, and each verdict gains a probability over the estimate.
+    With --log the factual plant (effective parameters, hidden states such as the motor's
+    T_w, fault sizes) is first estimated from the measured log, and each verdict gains a
+    probability over the estimate.
     With --candidates auto the log is diagnosed first and the verdicts mixed over the
     diagnosis' credible hypotheses.
     """
@@ -486,9 +487,10 @@ def abduce(
     ] = None,
     html: HtmlOpt = True,
 ) -> None:
-    """Estimate the factual plant from a measured log: parameters, fault sizes, hidden T_w(t).
+    """Estimate the factual plant from a measured log: parameters, fault sizes, hidden states.
 
-    Writes estimate.json, hidden.csv (T_w(t), T_h(t) with 95 % bands) and fit.png.
+    Writes estimate.json, hidden.csv (the hidden states over time with 95 % bands: the
+    motor's T_w(t), T_h(t)) and fit.png.
     """
     from counterfault.abduction.estimate import abduce as _abduce
     from counterfault.report.abduction import estimate_lines, write_estimate
