@@ -190,12 +190,28 @@ class Held(Profile):
         v.setflags(write=False)
         object.__setattr__(self, "times", t)
         object.__setattr__(self, "values", v)
+        # the sample at or before each time (a float time a hair below its sample instant,
+        # k * dt rounded, still takes that sample: 1e-9 of the spacing is far above rounding);
+        # taken once: a median over a 1.2e6-sample log costs ~30 ms, and the engine evaluates
+        # a profile once per block
+        step = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+        object.__setattr__(self, "_tol", 1e-9 * step)
+        # evenly spaced samples (a log at its rate): the index by arithmetic, not a search
+        # (within 1e-10 of a spacing, a tenth of the tolerance: the search and the arithmetic
+        # differ only for a time within that of a sample instant plus the tolerance)
+        even = False
+        if t.size > 1:
+            step = (t[-1] - t[0]) / (t.size - 1)
+            even = bool(np.all(np.abs(t - (t[0] + step * np.arange(t.size))) <= 1e-10 * step))
+        object.__setattr__(self, "_step", step if even else 0.0)
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        # the sample at or before each time (a float time a hair below its sample instant,
-        # k * dt rounded, still takes that sample: 1e-9 of the spacing is far above rounding)
-        tol = 1e-9 * (float(np.median(np.diff(self.times))) if self.times.size > 1 else 1.0)
-        i = np.clip(np.searchsorted(self.times, t + tol, side="right") - 1, 0, self.times.size - 1)
+        tol, step = self._tol, self._step  # type: ignore[attr-defined]
+        if step:
+            i = np.floor((t + tol - self.times[0]) / step).astype(np.int64)
+        else:
+            i = np.searchsorted(self.times, t + tol, side="right") - 1
+        i = np.clip(i, 0, self.times.size - 1)
         z = np.zeros_like(t)
         return self.values[i], z, z.copy()
 

@@ -123,8 +123,8 @@ class SimOptions:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"duration must be a finite number > 0 s, got {self.duration!r}")
-        if not (math.isfinite(self.dt) and 0 < self.dt <= 1e-2):
-            raise ValueError(f"dt must be a finite number in (0, 0.01] s, got {self.dt!r}")
+        if not (math.isfinite(self.dt) and 0 < self.dt <= 1.0):
+            raise ValueError(f"dt must be a finite number in (0, 1] s, got {self.dt!r}")
         if self.record_rate is not None and not (
             math.isfinite(self.record_rate) and self.record_rate > 0
         ):
@@ -526,6 +526,7 @@ def simulate(
     SP = np.array([sp[k] for k in sp] or [0.0])
     DIV = np.array(divs + [ctrl_div, rec_div], dtype=np.int64)
     streams = NoiseStreams(list(seeds)[:ngroups], len(sens))
+    noisy = bool(np.any(SENS[:, 0] > 0.0))
     acc = np.zeros((max(1, len(reductions)), W))
     for i, r in enumerate(reductions):
         acc[i] = -np.inf if r.kind == "max" else 0.0
@@ -582,7 +583,8 @@ def simulate(
             np.stack([ol(t_ticks) if ol is not None else np.zeros(nt) for ol in ols])
         )
         NZ = np.zeros((ngroups, len(sens), nz_len))
-        streams.block([(n + d - 1) // d for d in divs], NZ)
+        if noisy:  # with every sigma 0 the samples are multiplied by 0: none is drawn
+            streams.block([(n + d - 1) // d for d in divs], NZ)
         return EXO, REF, OL, NZ
 
     # With more than one block, the next block's inputs (noise above all: ~10 ns a sample)
