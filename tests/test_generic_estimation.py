@@ -272,12 +272,9 @@ def test_given_no_onset_then_the_onsets_are_estimated_with_their_sd(tank):
         abduce(mc, log, fit_onsets=("FMF1",), method="reduced")
 
 
-@pytest.mark.slow
-def test_the_motor_through_the_generic_estimator_agrees_with_its_reduced_model():
-    """The 1200 s overheating log: T_w(t) within 0.3 K RMS of the reduced model's and of the
-    truth (1 s bins), and every verdict with its robust/fragile flag the same (issue 19)."""
-    from counterfault.abduction.counterfactual import explain_log
-
+@pytest.fixture(scope="module")
+def motor_log():
+    """The 1200 s overheating log at 1 kHz, with the true T_w in 1 s bins."""
     case = load_scenario("overheating").case()
     res = simulate(
         case.plant,
@@ -290,15 +287,101 @@ def test_the_motor_through_the_generic_estimator_agrees_with_its_reduced_model()
         nominal=case.nominal,
     )
     log = Log.from_result(res, 0)
-    tw_true, t_rec = res.channel("T_w", 0).copy(), res.time
-    del res
+    k = np.floor(res.time + 1e-9).astype(np.int64)
+    n = int(round(case.options.duration))
+    ok = k < n
+    tw = res.channel("T_w", 0)
+    tb = np.bincount(k[ok], tw[ok], minlength=n) / np.bincount(k[ok], minlength=n)
+    return case, log, tb
+
+
+def test_the_motor_through_the_decoupled_generic_estimator(motor_log, monkeypatch):
+    """The generic estimator on the 1200 s overheating log with the motor's fast current and
+    speed taken from the log (estimation.substitute): T_w(t) within 0.3 K RMS of the truth and
+    of the reduced model's (issue 19), the faults within two sd of the truth, every channel
+    adequate; halving the fit's step moves T_w by under 0.02 K RMS and FMF1 by under 0.2 sd
+    (the step's own error, far below the estimate's: the verdicts cannot change with it)."""
+    from counterfault.abduction import decoupled
+
+    case, log, tb = motor_log
     red = abduce(case, log, method="reduced")
     gen = abduce(case, log, method="generic")
     assert gen.method == "generic" and gen.adequate, gen.fit
-    n = len(gen.hidden_t)
-    k = np.floor(t_rec / gen.bin_width).astype(np.int64)
-    ok = k < n
-    tb = np.bincount(k[ok], tw_true[ok], minlength=n) / np.bincount(k[ok], minlength=n)
+    assert any(n.startswith("decoupled: i_a, omega taken from the log") for n in gen.notes)
+    assert set(gen.fit) == {"i", "omega", "T_h"}
+    assert "i (increment per bin)" in gen.series and "T_h" in gen.series
+    tw = gen.hidden["T_w"][1]
+    assert np.sqrt(np.mean((tw - tb) ** 2)) < 0.3
+    assert np.sqrt(np.mean((tw - red.hidden["T_w"][1]) ** 2)) < 0.3
+    truth = {f.id: f.magnitude for f in case.factual.faults}
+    for fid, fe in gen.faults.items():
+        assert abs(fe.magnitude - truth[fid]) <= 2.0 * fe.sd, (fid, fe, truth[fid])
+    monkeypatch.setattr(decoupled, "STEPS_PER_BIN", 2 * decoupled.STEPS_PER_BIN)
+    fine = abduce(case, log, method="generic")
+    assert np.sqrt(np.mean((fine.hidden["T_w"][1] - tw) ** 2)) < 0.02
+    f1, g1 = fine.faults["FMF1"], gen.faults["FMF1"]
+    assert abs(f1.magnitude - g1.magnitude) < 0.2 * g1.sd
+
+
+def test_a_plant_file_with_substituted_sensors_estimates_through_the_decoupled_model(tmp_path):
+    """The test-only mass-spring-damper with both states measured and substituted: every
+    equation fitted in integral form, no state stepped.  Over three noise seeds the faults lie
+    within three sd of the truth and their mean |z| is below 1.5 (a calibrated sd gives about
+    0.8; the scenario's own seed puts F_c at -2.08 sd, a 1-in-25 draw, which is why one seed
+    and two sd would test luck).  A log without a substituted channel is refused."""
+    data = MSD.replace("[estimation]\n", '[estimation]\nsubstitute = ["x", "v"]\n')
+    (tmp_path / "msd.toml").write_text(data)
+    (tmp_path / "msd-test.toml").write_text(MSD_SCENARIO.format(plant=tmp_path / "msd.toml"))
+    case0 = load_scenario(tmp_path / "msd-test.toml").case()
+    truth = {f.id: f.magnitude for f in case0.factual.faults}
+    zs = []
+    for seed in (3, 4, 5):
+        case = replace(case0, seed=seed)
+        log = truth_log(case, 100.0)
+        est = abduce(case, log)
+        assert est.method == "generic" and est.adequate, est.fit
+        assert any(n.startswith("decoupled: x, v taken from the log") for n in est.notes)
+        for fid, fe in est.faults.items():
+            zs.append((fe.magnitude - truth[fid]) / fe.sd)
+            assert fe.active and abs(zs[-1]) < 3.0, (seed, fid, fe, truth[fid])
+    assert np.mean(np.abs(zs)) < 1.5, zs
+    chans = {k: v for k, v in log.channels.items() if k != "v"}
+    with pytest.raises(AbductionError, match="the log lacks channel 'v', which the fit compares"):
+        abduce(case, Log(log.source, chans, dict(log.inputs)))
+
+
+@pytest.mark.parametrize(
+    "substitute, message",
+    [
+        (["y"], r"estimation.substitute: \['y'\] are not names"),
+        (["F_meas"], r"sensor 'F_meas' reads 'F', not a state"),
+    ],
+)
+def test_a_bad_substitute_declaration_is_refused(substitute, message):
+    from counterfault.io.plantfile import PlantFileError, plant_from_data
+
+    data = tomllib.loads(MSD)
+    if substitute == ["F_meas"]:
+        data["sensors"]["F_meas"] = {"signal": "F", "rate": 100.0, "sigma": 0.0, "unit": "N"}
+    data["estimation"]["substitute"] = substitute
+    with pytest.raises(PlantFileError, match=message):
+        plant_from_data(data, "msd.toml")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["generic", "replay"])
+def test_the_motor_through_the_generic_estimator_agrees_with_its_reduced_model(motor_log, method):
+    """The 1200 s overheating log: T_w(t) within 0.3 K RMS of the reduced model's and of the
+    truth (1 s bins), and every verdict with its robust/fragile flag the same (issue 19); both
+    for the decoupled generic estimator and for the full replay (every state stepped at the
+    scenario's dt: ~400 s)."""
+    from counterfault.abduction.counterfactual import explain_log
+
+    case, log, tb = motor_log
+    red = abduce(case, log, method="reduced")
+    gen = abduce(case, log, method=method)
+    assert gen.method == "generic" and gen.adequate, gen.fit
+    assert any(n.startswith("decoupled:") for n in gen.notes) == (method == "generic")
     a, b = red.hidden["T_w"][1], gen.hidden["T_w"][1]
     assert np.sqrt(np.mean((b - tb) ** 2)) < 0.3
     assert np.sqrt(np.mean((b - a) ** 2)) < 0.3

@@ -78,7 +78,7 @@ def reduced_model(plant: Plant) -> ModuleType | None:
 
 
 #: the estimators a problem can be handed to
-METHODS = ("auto", "reduced", "generic")
+METHODS = ("auto", "reduced", "generic", "replay")
 
 
 def abduce_problem(
@@ -106,7 +106,9 @@ def abduce_problem(
     ``method``: ``"reduced"`` the plant's hand-written reduced model (bin means of a
     quasi-static model; the motor's), ``"generic"`` the output-error fit of the plant's own
     mechanisms replayed from the log's commands (:mod:`counterfault.abduction.generic`; every
-    plant), ``"auto"`` the reduced model where the plant has one and every candidate fault
+    plant), with the states the plant's ``estimation.substitute`` names taken from the log
+    (:mod:`counterfault.abduction.decoupled`), ``"replay"`` the same with every state
+    simulated, ``"auto"`` the reduced model where the plant has one and every candidate fault
     acts over the whole log, else the generic estimator.  ``fit_onsets``: candidate faults
     whose onset is estimated too (the generic estimator; the template's start the first
     guess).
@@ -143,12 +145,19 @@ def abduce_problem(
     from counterfault.abduction import generic
 
     start = None
+    decouple = method != "replay"
+    if decouple and problem.plant.estimation.substitute:
+        from counterfault.abduction.decoupled import substitution
+
+        # the decoupled fit is cheap from the nominal start (15 evaluations on the motor's
+        # 1200 s log); the reduced model's start would cost more than it saves
+        rm = None if substitution(problem).pairs else rm
     if rm is not None and simple:  # the fast path starts the generic fit near its optimum
         try:
             start = _fit_reduced(problem, rm)
         except (AbductionError, ValueError):
             start = None
-    return generic.fit(problem, start=start)
+    return generic.fit(problem, start=start, decouple=decouple)
 
 
 def _fit_reduced(problem: Problem, rm: ModuleType) -> Estimate:

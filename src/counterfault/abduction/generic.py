@@ -52,6 +52,8 @@ from counterfault.abduction.problem import (
     ParameterEstimate,
     Prior,
     Problem,
+    one_blas_thread,
+    prior_support,
     truncated_draw,
 )
 from counterfault.scm.interventions import Fault, World
@@ -300,11 +302,17 @@ class _Coords:
 def _coords(problem: Problem, priors: Mapping[str, Prior]) -> _Coords:
     plant, nominal = problem.plant, problem.nominal
     names, kind, x0, lo, hi, scale = [], [], [], [], [], []
+    # a parameter a candidate fault is a share of (k for FEF4: k_eff = k - FEF4) trades off
+    # with it along a ridge only the prior closes: in linear coordinates the ridge is straight,
+    # so a Laplace draw along it keeps the effective value the data fix (in log coordinates
+    # k0 e^x - FEF4 bends: on the motor's 1200 s log the draws moved k_eff by 1.6 %, and
+    # FMF1's overheating verdict read FRAGILE)
+    shifted = {plant.fault(f.id).relative_to for f in problem.template.faults}
     for p in plant.parameter_names:
         if p not in priors:
             continue
         names.append(p)
-        if nominal[p] > 0:
+        if nominal[p] > 0 and p not in shifted:
             kind.append("log")
             x0.append(0.0)
             lo.append(-np.inf)
@@ -427,10 +435,14 @@ def _start_from(coords: _Coords, x0: np.ndarray, start: Estimate, problem: Probl
     return np.clip(x, coords.lower, coords.upper)
 
 
-def fit(problem: Problem, start: Estimate | None = None) -> Estimate:
+def fit(problem: Problem, start: Estimate | None = None, decouple: bool = True) -> Estimate:
     """Estimate the factual plant of ``problem`` from its log (see the module docstring);
-    ``start``: an estimate whose values start the fit (the plant's reduced model's)."""
+    ``start``: an estimate whose values start the fit (the plant's reduced model's);
+    ``decouple``: take the plant's substituted states from the log
+    (:mod:`counterfault.abduction.decoupled`) where it declares them, else replay them."""
     from scipy.optimize import least_squares
+
+    from counterfault.abduction import decoupled
 
     t_start = time.perf_counter()
     plant = problem.plant
@@ -446,7 +458,23 @@ def fit(problem: Problem, start: Estimate | None = None) -> Estimate:
             f"nothing to estimate for {plant.name}: no candidate fault, no parameter with a"
             " prior (estimation.priors or the plant's uncertain set) and no initial state"
         )
-    model = _Model(problem, drive, bins, channels)
+    sub = decoupled.substitution(problem)
+    model: Any
+    if decouple and sub.pairs:
+        decoupled.check_log_rate(problem, sub.pairs)
+        model = decoupled.DecoupledModel(problem, drive, bins, channels, sub.pairs)
+        bins = model.increments(bins)
+        method_notes = [
+            f"decoupled: {', '.join(x for _, x in sub.pairs)} taken from the log's"
+            f" {', '.join(s for s, _ in sub.pairs)}; their equations fitted in integral form,"
+            f" the rest stepped at {model.dt:g} s"
+        ]
+    else:
+        model = _Model(problem, drive, bins, channels)
+        method_notes = []
+        if decouple and problem.plant.estimation.substitute:
+            method_notes.append(f"every state replayed: {sub.reason}")
+    increments = {s for s, _ in sub.pairs} if isinstance(model, decoupled.DecoupledModel) else set()
     use = {c: bins.use[c] for c in channels}
     prior_idx = [j for j, n in enumerate(coords.names) if n in priors]
     prior_sd = np.array([priors[coords.names[j]].tolerance / math.sqrt(3.0) for j in prior_idx])
@@ -467,6 +495,8 @@ def fit(problem: Problem, start: Estimate | None = None) -> Estimate:
         parts = []
         for c in channels:
             r = (bins.mean[c] - binned[f"{c}_meas"][w]) / bins.sig[c]
+            if f"{c}_scale" in binned:  # a weight that moves with the parameters (decoupled)
+                r = r * binned[f"{c}_scale"][w]
             parts.append(r[use[c]])
         return np.concatenate(parts)
 
@@ -525,15 +555,16 @@ def fit(problem: Problem, start: Estimate | None = None) -> Estimate:
     if onset_j:
         x0 = _onset_start(x0, coords, onset_j, simulate_set, prior_res, problem)
     bounded = bool(np.any(np.isfinite(coords.lower)) or np.any(np.isfinite(coords.upper)))
-    sol = least_squares(
-        resid,
-        x0,
-        jac=jac,
-        method="trf",
-        x_scale="jac",
-        bounds=(coords.lower, coords.upper) if bounded else (-np.inf, np.inf),
-        max_nfev=problem.max_iterations,
-    )
+    with one_blas_thread():
+        sol = least_squares(
+            resid,
+            x0,
+            jac=jac,
+            method="trf",
+            x_scale="jac",
+            bounds=(coords.lower, coords.upper) if bounded else (-np.inf, np.inf),
+            max_nfev=problem.max_iterations,
+        )
     if sol.status <= 0 or not np.all(np.isfinite(sol.x)):
         raise AbductionError(
             f"the fit of {plant.name} to {problem.log.source} did not converge"
@@ -568,7 +599,11 @@ def fit(problem: Problem, start: Estimate | None = None) -> Estimate:
     # per-channel fit, the model's bin means, hidden states and their band
     report = tuple(s for s in est_spec.report if s in plant.state_names)
     rng = np.random.default_rng(problem.seed)
-    draws = [truncated_draw(rng, x, cov, coords.lower) for _ in range(problem.band_samples)]
+    # the posterior draws within the faults' signs and the priors' supports (Estimate.draw)
+    kinds = dict(zip(coords.names, coords.kind, strict=True))
+    sup_lo, sup_hi = prior_support(coords.names, kinds, priors)
+    lower = np.maximum(coords.lower, sup_lo)
+    draws = [truncated_draw(rng, x, cov, lower, upper=sup_hi) for _ in range(problem.band_samples)]
     draws = [np.clip(d, coords.lower, coords.upper) for d in draws]
     # a draw from a poorly determined direction (a ridge only a broad prior closes) must not
     # overflow: log-coordinates are held within a factor e^6 of nominal, as the reduced fit's
@@ -583,9 +618,13 @@ def fit(problem: Problem, start: Estimate | None = None) -> Estimate:
     series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for c in channels:
         model_c = binned[f"{c}_meas"][0]
-        r = ((bins.mean[c] - model_c) / bins.sig[c])[use[c]]
+        r = (bins.mean[c] - model_c) / bins.sig[c]
+        if f"{c}_scale" in binned:
+            r = r * binned[f"{c}_scale"][0]
+        r = r[use[c]]
         fit_rms[c] = float(np.sqrt(np.mean(r**2))) if r.size else math.nan
-        series[c] = (np.where(use[c], bins.mean[c], np.nan), model_c)
+        key = f"{c} (increment per bin)" if c in increments else c
+        series[key] = (np.where(use[c], bins.mean[c], np.nan), model_c)
     hidden = {}
     with np.errstate(invalid="ignore"):
         for s in report:
@@ -624,7 +663,7 @@ def fit(problem: Problem, start: Estimate | None = None) -> Estimate:
             jo = coords.names.index(on)
             onset, onset_sd = float(x[jo]), float(sd_x[jo])
         faults[n] = FaultEstimate(n, mag, 0.0, mag, sd, by, active, None, onset, onset_sd)
-    notes = list(drive.notes) + _collinear_notes(coords, cov)
+    notes = method_notes + list(drive.notes) + _collinear_notes(coords, cov)
     return Estimate(
         plant=plant,
         names=coords.names,

@@ -8,8 +8,9 @@ the figures) reads the estimate only, never which estimator made it.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -284,7 +285,9 @@ class Estimate:
         """One posterior sample of the fitted coordinates: the Laplace posterior truncated
         to the faults' signs (a non-negative fault drawn below 0 is drawn again, so that a
         fault and the parameter it trades off with move together: clamping the fault alone
-        would move the effective value the data fixed).
+        would move the effective value the data fixed) and, for the generic estimator, whose
+        parameters are healthy values, to their uniform priors' support (the posterior has no
+        mass outside it; the Gaussian that stands in for a prior-determined direction does).
 
         Parameters
         ----------
@@ -303,7 +306,29 @@ class Estimate:
         >>> est.draw(np.random.default_rng(0)).shape == est.x.shape   # doctest: +SKIP
         True
         """
-        return truncated_draw(rng, self.x, self.cov, self.lower_bounds(), tries)
+        upper = self.upper_bounds() if self.method == "generic" else None
+        lower = self.lower_bounds()
+        if self.method == "generic":
+            lower = np.maximum(lower, prior_support(self.names, self.coords, self.priors)[0])
+        return truncated_draw(rng, self.x, self.cov, lower, tries, upper=upper)
+
+    def upper_bounds(self) -> np.ndarray:
+        """The upper bound of each fitted coordinate: the prior's support for a generic
+        estimate's parameter with a uniform healthy-value prior, else ``inf``.
+
+        Returns
+        -------
+        numpy.ndarray
+            Per name in ``names``.
+
+        Examples
+        --------
+        >>> est.upper_bounds()   # doctest: +SKIP
+        array([0.22314355, ..., inf])
+        """
+        if self.method != "generic":
+            return np.full(len(self.names), np.inf)
+        return prior_support(self.names, self.coords, self.priors)[1]
 
     def lower_bounds(self) -> np.ndarray:
         """The lower bound of each fitted coordinate: 0 for a fault that cannot be negative.
@@ -506,17 +531,63 @@ class Estimate:
         return df
 
 
+@contextlib.contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """Hold BLAS to one thread inside a fit: its linear algebra is small (a few thousand rows,
+    about ten columns) and fastest on one thread, while two OpenBLAS threads spin against the
+    engine's on a 2-core machine (an SVD of 3616 x 16 took 155 ms inside the decoupled motor
+    fit, against 2-10 ms alone)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ModuleNotFoundError:  # pragma: no cover - a declared dependency
+        yield
+        return
+    # load scipy's own BLAS first: a limit reaches only the libraries loaded when it is set
+    import scipy.linalg  # noqa: F401
+    import scipy.optimize  # noqa: F401
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
+
+
 def truncated_draw(
-    rng: np.random.Generator, mean: np.ndarray, cov: np.ndarray, lower: np.ndarray, tries: int = 100
+    rng: np.random.Generator,
+    mean: np.ndarray,
+    cov: np.ndarray,
+    lower: np.ndarray,
+    tries: int = 100,
+    upper: np.ndarray | None = None,
 ) -> np.ndarray:
-    """A draw of N(mean, cov) with every coordinate at or above ``lower`` (rejection; after
-    ``tries`` draws the last one clamped)."""
+    """A draw of N(mean, cov) with every coordinate in [``lower``, ``upper``] (rejection;
+    after ``tries`` draws the last one clipped)."""
+    hi = np.full(len(mean), np.inf) if upper is None else upper
     x = mean
     for _ in range(max(1, tries)):
         x = rng.multivariate_normal(mean, cov, method="eigh")
-        if np.all(x >= lower):
+        if np.all(x >= lower) and np.all(x <= hi):
             return x
-    return np.maximum(x, lower)
+    return np.clip(x, lower, hi)
+
+
+def prior_support(
+    names: tuple[str, ...], coords: Mapping[str, str] | None, priors: Mapping[str, Prior]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per fitted coordinate, the support of its uniform healthy-value prior (centre times
+    1 -+ tolerance) in the fit's coordinates (``log``: the logarithm of the ratio to the
+    centre; ``linear``: the value), and (-inf, inf) where there is no prior."""
+    lo = np.full(len(names), -np.inf)
+    hi = np.full(len(names), np.inf)
+    for j, n in enumerate(names):
+        pr = priors.get(n)
+        if pr is None or not pr.tolerance > 0:
+            continue
+        kind = (coords or {}).get(n, "log")
+        if kind == "log":
+            lo[j], hi[j] = math.log1p(-pr.tolerance), math.log1p(pr.tolerance)
+        elif kind == "linear":
+            a, b = pr.center * (1 - pr.tolerance), pr.center * (1 + pr.tolerance)
+            lo[j], hi[j] = min(a, b), max(a, b)
+    return lo, hi
 
 
 def _sensor_table(plant: Plant, sensors: Any) -> tuple[dict[str, float], dict[str, float]]:

@@ -172,6 +172,11 @@ class EstimationF(_M):
         description="a module with a hand-written reduced model (the fast path; see"
         " counterfault.plants.dc_motor_abduction), imported when a log is estimated",
     )
+    substitute: list[str] = Field(
+        default_factory=list,
+        description="sensors (each reading a state) whose logged values stand in for their"
+        " states in the generic estimator: fast states measured with little noise",
+    )
 
 
 class PlantF(_M):
@@ -394,6 +399,7 @@ def plant_from_data(data: Mapping[str, Any], source: str = "<plant>") -> Plant:
                 report=tuple(e.report),
                 initial=tuple(e.initial),
                 reduced_model=e.reduced_model,
+                substitute=tuple(e.substitute),
             ),
         )
     except ValueError as exc:  # PlantError, a bad symptom declaration

@@ -298,11 +298,13 @@ def dc_motor(edition: str = "current") -> Plant:
         gates=("g_c", "g_p"),
         # estimation from logs: the hand-written reduced model is the fast path; the generic
         # estimator (replaying the log's voltage) fits the current, the speed and the housing
-        # temperature (the angle integrates the speed: replayed open loop it drifts)
+        # temperature (the angle integrates the speed: replayed open loop it drifts), the
+        # current and the speed taken from the log (decoupled: their equations in integral form)
         estimation=Estimation(
             channels=("i", "omega", "T_h"),
             report=("T_w",),
             reduced_model="counterfault.plants.dc_motor_abduction",
+            substitute=("i", "omega"),
         ),
         symptoms=SYMPTOMS,
         panels=(

@@ -198,7 +198,11 @@ class Estimation:
     value is estimated (the others start as the plant's ``initial`` says).
     ``reduced_model`` names a module with a hand-written reduced model (the fast path, e.g.
     ``counterfault.plants.dc_motor_abduction``); None: the generic estimator
-    (:mod:`counterfault.abduction.generic`), which works for every plant.
+    (:mod:`counterfault.abduction.generic`), which works for every plant.  ``substitute`` are
+    sensors, each reading a state directly, whose logged values stand in for their states in
+    the generic estimator: those states are not simulated, their equations are fitted in
+    integral form (:mod:`counterfault.abduction.decoupled`; for fast states measured with
+    little noise, e.g. the motor's current and speed).
     """
 
     log_inputs: tuple[str, ...] | None = None
@@ -208,8 +212,10 @@ class Estimation:
     report: tuple[str, ...] = ()
     initial: tuple[str, ...] = ()
     reduced_model: str | None = None
+    substitute: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "substitute", tuple(self.substitute))
         if self.log_inputs is not None:
             object.__setattr__(self, "log_inputs", tuple(self.log_inputs))
         if self.channels is not None:
@@ -230,6 +236,7 @@ class Estimation:
             ("channels", self.channels or (), sensors),
             ("report", self.report, plant.state_names + plant.algebraic_names),
             ("initial", self.initial, plant.state_names),
+            ("substitute", self.substitute, sensors),
         ):
             bad = [n for n in names if n not in allowed]
             if bad:
@@ -239,6 +246,25 @@ class Estimation:
                 )
         if self.channels is not None and not self.channels:
             raise PlantError("estimation.channels: at least one sensor to fit")
+        for name in self.substitute:
+            sig = plant.sensor(name).signal
+            if sig not in plant.state_names:
+                raise PlantError(
+                    f"estimation.substitute: sensor {name!r} reads {sig!r}, not a state; a"
+                    " substituted sensor must read a state directly (its states:"
+                    f" {list(plant.state_names)})"
+                )
+            if sig in self.initial:
+                raise PlantError(
+                    f"estimation.substitute: sensor {name!r} reads {sig!r}, which"
+                    " estimation.initial lists: a substituted state is measured, its initial"
+                    " value is not estimated"
+                )
+            if name not in self.fit_channels(plant):
+                raise PlantError(
+                    f"estimation.substitute: sensor {name!r} is not one of the fitted"
+                    f" channels {list(self.fit_channels(plant))}"
+                )
 
     def tolerances(self, plant: Plant) -> dict[str, float]:
         """Relative half-width of the healthy-value prior of each parameter that has one."""

@@ -1,0 +1,452 @@
+"""The generic estimator's decoupled model: measured fast states taken from the log.
+
+A plant declares, in ``estimation.substitute``, sensors that read states directly and whose
+states are fast against a bin (they settle within a small part of it) and measured with
+little noise: the motor's current and speed.  Simulating those states from the replayed
+commands takes the plant's smallest step (the electrical pole, the friction law near zero
+speed) over the whole log, for every world of every Jacobian.  Here they are not simulated:
+
+* each substituted state ``s`` becomes an **input** read from the log (its samples, averaged
+  over each step of the fit), so every mechanism that reads ``s`` sees the measured value;
+* its own equation ``ds/dt = f_s`` is fitted in **integral form** (an equation error): a
+  quadrature state ``int_s`` with ``d int_s/dt = f_s`` accumulates the model's increment over
+  each bin, compared with the measured increment ``s(t_b + B) - s(t_b)``;
+* every other state is simulated as before (for the motor the winding and housing
+  temperatures and the angle), and each fitted output channel and reported state is
+  averaged over each bin by a quadrature ``mean_x`` with ``d mean_x/dt = x`` (its increment
+  over a bin divided by ``B`` is the bin mean), so the engine records only at bin edges.
+
+The derived plant is slow, so RK4 takes steps of ``B / STEPS_PER_BIN`` (50 ms at 1 s bins),
+checked against the plant's own dt check and halved until it passes.  The cost is that of
+the remaining slow states at that step: for the motor's 1200 s log, 2.4e4 steps a world
+instead of 1.2e7.
+
+The residual of a substituted channel has two sources of noise, both from the sensors: the
+two edge samples (``2 (sigma^2 + q^2/12)``) and the noise of the measured inputs integrated
+through ``f_s`` (``sum_m (df_s/dx_m)^2 (sigma_m^2 + q_m^2/12) B / r_m`` for substituted
+inputs ``m`` sampled at ``r_m`` in the log); the derivatives are taken at the log's bin
+means by the plant's reference right-hand side, and rescaled per world by its own parameters
+at one reference bin (the integrated noise of the current scales by 1/L: with a fixed weight
+the fit shrank its residuals by inflating L).  What the decoupled model assumes
+(docs/abduction.md): the substituted sensors have no fault of their own and read their
+states without gain error; a nonlinear term of a substituted state is evaluated on its
+measured (noisy, step-averaged) value, so its bias is of order sigma^2 over the signal's
+square (for the motor's current, 4e-4 A^2 against 36 A^2); a mechanism that switches faster
+than the fit's step (a commutator sector gate) is not resolved, so a candidate fault with a
+gate shape leaves the plant to the full replay.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from counterfault.abduction.problem import AbductionError, Problem
+from counterfault.scm.interventions import World
+from counterfault.scm.model import Input, Plant, Sensor, State
+
+#: steps of the fit per bin (the largest step; halved while the dt check refuses it)
+STEPS_PER_BIN = 20
+#: prefix of a substituted state's quadrature (its model increment over a bin)
+INT = "int_"
+#: prefix of a channel's or reported state's running integral (its bin mean times B)
+MEAN = "mean_"
+
+
+@dataclass(frozen=True)
+class Substitution:
+    """Which sensors stand in for which states, and why a plant is not decoupled."""
+
+    pairs: tuple[tuple[str, str], ...]  # (sensor, state)
+    reason: str | None  # None: decoupled; else why the full replay serves
+
+
+def substitution(problem: Problem) -> Substitution:
+    """The plant's declared substitutions, or the reason they cannot serve this problem."""
+    plant = problem.plant
+    declared = plant.estimation.substitute
+    if not declared:
+        return Substitution((), "the plant declares no substituted sensors")
+    # (a substituted sensor is a fitted channel: a log without it is refused before this)
+    pairs = tuple((s, plant.sensor(s).signal) for s in declared)
+    shaped = [f.id for f in problem.template.faults if plant.fault(f.id).shape]
+    if shaped:
+        return Substitution(
+            (), f"candidate faults {shaped} act through a gate faster than the fit's step"
+        )
+    states = {x for _, x in pairs}
+    touched = [
+        iv for iv in problem.template.interventions if getattr(iv, "variable", None) in states
+    ]
+    if touched:
+        return Substitution((), "the scenario intervenes on a substituted state")
+    return Substitution(pairs, None)
+
+
+def derived_plant(
+    plant: Plant, pairs: Sequence[tuple[str, str]], means: Sequence[str], dt: float
+) -> Plant:
+    """The plant with each substituted state an input and its equation a quadrature, plus a
+    running integral of each signal in ``means``; every sensor sampled at each step."""
+    from counterfault.scm.expr import Expression
+
+    subs = {x: s for s, x in pairs}
+    states: list[State] = [st for st in plant.states if st.name not in subs]
+    for st in plant.states:
+        if st.name in subs:
+            states.append(
+                State(INT + st.name, f"{st.unit}", f"integral of d{st.name}/dt", st.derivative)
+            )
+    units = {**{s.name: s.unit for s in plant.states}, **{a.name: a.unit for a in plant.algebraics}}
+    units.update({u.name: u.unit for u in plant.inputs})
+    for m in means:
+        states.append(State(MEAN + m, f"{units.get(m, '1')}*s", f"integral of {m}", Expression(m)))
+    inputs = list(plant.inputs) + [
+        Input(st.name, st.unit, f"{st.doc} (from the log)")
+        for st in plant.states
+        if st.name in subs
+    ]
+    faults = tuple(
+        replace(f, mechanism=INT + f.mechanism) if f.mechanism in subs else f for f in plant.faults
+    )
+    sensors = tuple(
+        Sensor(s.name, s.signal, 1.0 / dt, s.sigma, s.unit, s.quantum) for s in plant.sensors
+    )
+    initial = {k: v for k, v in plant.initial.items() if k not in subs}
+    for st in states:
+        if st.name not in initial:
+            initial[st.name] = _zero
+    kept = tuple(st.name for st in states)
+    orig_probes = plant.stiff_probes
+
+    def probes(p: Mapping[str, float], u: Mapping[str, float]) -> list[dict[str, float]]:
+        out = []
+        for pr in orig_probes(p, u):
+            out.append({k: float(pr.get(k, 0.0)) for k in kept})
+        return out
+
+    return Plant(
+        name=f"{plant.name}_decoupled",
+        doc=f"{plant.name} with {sorted(subs)} taken from the log (estimation)",
+        parameters=plant.parameters,
+        inputs=tuple(inputs),
+        states=tuple(states),
+        algebraics=plant.algebraics,
+        faults=faults,
+        sensors=sensors,
+        loops=plant.loops,
+        initial=initial,
+        stiff_probes=probes,
+        roles=plant.roles,
+        uncertain=plant.uncertain,
+        gates=plant.gates,
+    )
+
+
+def _zero(p: Mapping[str, float], u: Mapping[str, float]) -> float:
+    return 0.0
+
+
+def step_means(
+    times: np.ndarray, values: np.ndarray, t0: float, dt: float, n: int, linear: bool = False
+) -> np.ndarray:
+    """Means over the steps ``[t0 + j dt, t0 + (j+1) dt)`` of a signal held from each sample
+    to the next (a command), or with ``linear`` interpolated between samples (a sampled state:
+    the trapezoid's error is second order in the sample spacing, the hold's first), the first
+    value before the first sample and the last after the last."""
+    t = np.asarray(times, dtype=float)
+    v = np.asarray(values, dtype=float)
+    h = np.diff(t)
+    slope = np.append(np.diff(v) / h, 0.0) if linear else np.zeros_like(v)
+    cum = np.concatenate([[0.0], np.cumsum(v[:-1] * h + 0.5 * slope[:-1] * h**2)])
+
+    def integral(x: np.ndarray) -> np.ndarray:
+        k = np.clip(np.searchsorted(t, x, side="right") - 1, 0, len(t) - 1)
+        before = x < t[0]
+        d = x - t[k]
+        out = cum[k] + v[k] * d + 0.5 * slope[k] * d**2
+        return np.where(before, v[0] * (x - t[0]), out)
+
+    edges = t0 + dt * np.arange(n + 1)
+    return np.diff(integral(edges)) / dt
+
+
+class DecoupledModel:
+    """The :class:`~counterfault.abduction.generic._Model` interface on the derived plant:
+    ``run(worlds, extra)`` gives per world and bin the model's mean of each output channel,
+    the increment of each substituted state, and the mean of each state in ``extra``."""
+
+    def __init__(
+        self,
+        problem: Problem,
+        drive: Any,
+        bins: Any,
+        channels: Sequence[str],
+        pairs: Sequence[tuple[str, str]],
+    ):
+        from counterfault.control.profiles import Held
+        from counterfault.sensors.measurement import SensorConfig
+
+        self.problem, self.bins, self.channels = problem, bins, tuple(channels)
+        plant = problem.plant
+        self.pairs = tuple(pairs)
+        self.sub_sensors = {s for s, _ in self.pairs}
+        self.outputs = tuple(c for c in self.channels if c not in self.sub_sensors)
+        report = tuple(plant.estimation.report)
+        kept = [s for s in plant.state_names if s not in {x for _, x in self.pairs}]
+        self.means = tuple(
+            dict.fromkeys([plant.sensor(c).signal for c in self.outputs] + list(report) + kept)
+        )
+        B, n = bins.B, bins.n
+        self.calls = 0
+        self.checked = False
+        self._split: dict[str, tuple[float, np.ndarray]] = {}
+        base = problem.sensors if problem.sensors is not None else SensorConfig()
+        self.sensors = replace(base, noise=False)
+        steps = STEPS_PER_BIN
+        while True:
+            dt = B / steps
+            if dt <= problem.dt * (1 + 1e-9):
+                dt, steps = problem.dt, max(1, int(round(B / problem.dt)))
+            self.dt = dt
+            self.dplant = derived_plant(plant, self.pairs, self.means, dt)
+            if self._stable() or dt <= problem.dt * (1 + 1e-9):
+                break
+            steps *= 2
+        N = n * steps
+        t_steps = problem.t0 + dt * np.arange(N)
+        log = problem.log
+        inputs = dict(drive.exogenous.inputs)
+        for name, prof in list(inputs.items()):
+            if isinstance(prof, Held):  # a logged input: its mean over each step
+                inputs[name] = Held(t_steps, step_means(prof.times, prof.values, problem.t0, dt, N))
+        for s, x in self.pairs:
+            c = log.channels[s]
+            inputs[x] = Held(t_steps, step_means(c.t, c.values, problem.t0, dt, N, linear=True))
+        ctrls = []
+        for ctl in drive.controllers:
+            cmd = ctl.command
+            ctrls.append(
+                replace(
+                    ctl, command=Held(t_steps, step_means(cmd.times, cmd.values, problem.t0, dt, N))
+                )
+            )
+        self.controllers = ctrls
+        self.exogenous = replace(drive.exogenous, inputs=inputs)
+
+    def _stable(self) -> bool:
+        from counterfault.sim.codegen import KernelSpec, reference_rhs
+        from counterfault.sim.stability import stiff_modes
+
+        p = dict(self.problem.nominal)
+        u = {n: 0.0 for n in self.dplant.input_names}
+        for name, prof in self.problem.profiles.items():
+            if name in u:
+                u[name] = float(prof(self.problem.t0))
+        for s, x in self.pairs:
+            c = self.problem.log.channels[s]
+            u[x] = float(np.median(c.values))
+        rhs = reference_rhs(KernelSpec(self.dplant))
+        faults = {f.id: f.magnitude for f in self.problem.template.faults}
+        modes = stiff_modes(self.dplant, rhs, p, faults, u)
+        return not modes or self.dt <= modes[0].dt_max
+
+    def _noise_power(self, params: Mapping[str, float], faults: Mapping[str, float]) -> dict:
+        """Per substituted state, the integrated input-noise power at the reference point
+        under these parameters (sum over inputs of (df/dx_m)^2 times the input's power)."""
+        rhs, xv, u, power = self._ref
+        names = self.problem.plant.state_names
+        f0 = np.asarray(rhs(xv, params, faults, u))
+        out = {x: 0.0 for _, x in self.pairs}
+        for m, pw in power.items():
+            i = names.index(m)
+            h = 1e-6 * max(abs(xv[i]), 1.0)
+            xp = xv.copy()
+            xp[i] += h
+            d = (np.asarray(rhs(xp, params, faults, u)) - f0) / h
+            for x in out:
+                out[x] += d[names.index(x)] ** 2 * pw
+        return out
+
+    def scales(self, world: World) -> dict[str, np.ndarray]:
+        """Per substituted sensor, the factor (fixed standard error / this world's) that
+        turns the fixed-weight residual into this world's: the integrated input noise
+        scales with the world's parameters, the edge samples' noise does not."""
+        params = {**dict(self.problem.nominal), **dict(world.parameters)}
+        faults = {f.id: f.magnitude for f in world.faults}
+        pw = self._noise_power(params, faults)
+        out = {}
+        for s, x in self.pairs:
+            edge, var = self._split[s]
+            ratio = pw[x] / self._ref_power[x] if self._ref_power[x] > 0 else 1.0
+            out[s] = np.sqrt((var + edge) / np.maximum(var * ratio + edge, 1e-300))
+        return out
+
+    @property
+    def rate(self) -> float:
+        return 1.0 / self.bins.B
+
+    def run(self, worlds: Sequence[World], extra: Sequence[str] = ()) -> dict[str, np.ndarray]:
+        from counterfault.sim.engine import SimOptions, simulate
+
+        subs = {x for _, x in self.pairs}
+        ws = []
+        for w in worlds:
+            init = {k: v for k, v in (w.initial or {}).items() if k not in subs} or None
+            ws.append(replace(w, initial=init))
+        B, n = self.bins.B, self.bins.n
+        opts = SimOptions(
+            duration=n * B,
+            dt=self.dt,
+            record_rate=1.0 / B,
+            t0=self.problem.t0,
+            check_stability=not self.checked,
+            # one block: the derived plant's steps are few (2.4e4 for 1200 s at 50 ms) and
+            # each block costs ~1 ms of Python around the kernel
+            block_seconds=n * B,
+        )
+        res = simulate(
+            self.dplant,
+            ws,
+            controller=list(self.controllers),
+            exogenous=self.exogenous,
+            options=opts,
+            sensors=self.sensors,
+            nominal=self.problem.nominal,
+        )
+        self.checked = True
+        self.calls += 1
+
+        def edges(state: str) -> np.ndarray:
+            j = res.channels.index(state)
+            rec = res.records[:, j, :n]
+            last = np.array([res.final(i)[state] for i in range(len(ws))])
+            return np.concatenate([rec, last[:, None]], axis=1)
+
+        out: dict[str, np.ndarray] = {}
+        for c in self.outputs:
+            out[f"{c}_meas"] = np.diff(edges(MEAN + self.problem.plant.sensor(c).signal)) / B
+        scale = [self.scales(w) for w in worlds] if self._split else []
+        for s, x in self.pairs:
+            out[f"{s}_meas"] = np.diff(edges(INT + x))
+            if scale:
+                out[f"{s}_scale"] = np.array([sc[s] for sc in scale])
+        for e in extra:
+            out[e] = np.diff(edges(MEAN + e)) / B
+        return out
+
+    def increments(self, bins: Any) -> Any:
+        """``bins`` with each substituted channel's measured increment over each bin and its
+        standard error (see the module docstring), the output channels as they were."""
+        return _increment_bins(self.problem, bins, self.pairs, self)
+
+
+def _increment_bins(problem: Problem, bins: Any, pairs, model: DecoupledModel) -> Any:
+    from counterfault.abduction.problem import _sensor_table
+    from counterfault.sim.codegen import KernelSpec, reference_rhs
+
+    plant, log = problem.plant, problem.log
+    B, n = bins.B, bins.n
+    sig, quanta = _sensor_table(plant, problem.sensors)
+    edges_t = problem.t0 + B * np.arange(n + 1)
+    mean, se, use = dict(bins.mean), dict(bins.sig), dict(bins.use)
+    # the operating point of each bin: substituted states from the log, the others from
+    # the start world's own bin means, the inputs from the replayed profiles
+    start_world = World(
+        "start",
+        dict(problem.template.parameters),
+        problem.template.faults,
+        problem.template.interventions,
+    )
+    kept_means = model.run([start_world], extra=[s for s in model.means if s in plant.state_names])
+    model.calls -= 1
+    rhs = reference_rhs(KernelSpec(plant))
+    params = {**dict(problem.nominal), **dict(problem.template.parameters)}
+    faults = {f.id: f.magnitude for f in problem.template.faults}
+    probe = np.unique(np.linspace(0, n - 1, min(n, 16)).round().astype(int))
+    sub_state = {x: s for s, x in pairs}
+    rates = {}
+    bin_of: dict[str, np.ndarray] = {}
+    for s, x in pairs:
+        c = log.channels[s]
+        rates[x] = c.rate
+        k = np.floor((c.t - problem.t0) / B + 1e-9).astype(np.int64)
+        ok = (k >= 0) & (k < n)
+        cnt = np.maximum(np.bincount(k[ok], minlength=n), 1)
+        bin_of[x] = np.bincount(k[ok], c.values[ok], minlength=n) / cnt
+    tmid = problem.t0 + B * (probe + 0.5)
+    dfdx = {x: {m: np.zeros(len(probe)) for m in sub_state} for x in sub_state}
+    names = plant.state_names
+    for q, b in enumerate(probe):
+        xv = np.zeros(len(names))
+        for i, st in enumerate(names):
+            xv[i] = bin_of[st][b] if st in bin_of else kept_means[st][0, b]
+        u = {}
+        for name in plant.input_names:
+            if name in problem.profiles:
+                u[name] = float(problem.profiles[name](tmid[q]))
+        for ctl, a in zip(model.controllers, plant.actuators, strict=True):
+            u[a] = float(ctl.command(tmid[q]))
+        for name in plant.input_names:
+            u.setdefault(name, 0.0)
+        f0 = np.asarray(rhs(xv, params, faults, u))
+        for m in sub_state:
+            i = names.index(m)
+            h = 1e-6 * max(abs(xv[i]), 1.0)
+            xp = xv.copy()
+            xp[i] += h
+            d = (np.asarray(rhs(xp, params, faults, u)) - f0) / h
+            for x in sub_state:
+                dfdx[x][m][q] = d[names.index(x)]
+    # the reference point of the per-world noise scale (run: a world's parameters scale the
+    # integrated input noise, e.g. by 1/L; a fixed weight would let the fit shrink its
+    # residuals by inflating L)
+    mid = len(probe) // 2
+    xv = np.array(
+        [bin_of[st][probe[mid]] if st in bin_of else kept_means[st][0, probe[mid]] for st in names]
+    )
+    u = {}
+    for name in plant.input_names:
+        if name in problem.profiles:
+            u[name] = float(problem.profiles[name](tmid[mid]))
+    for ctl, a in zip(model.controllers, plant.actuators, strict=True):
+        u[a] = float(ctl.command(tmid[mid]))
+    for name in plant.input_names:
+        u.setdefault(name, 0.0)
+    model._ref = (
+        rhs,
+        xv,
+        u,
+        {m: (sig[sm] ** 2 + quanta[sm] ** 2 / 12.0) * B / rates[m] for m, sm in sub_state.items()},
+    )
+    model._ref_power = model._noise_power(params, faults)
+    for x, s in sub_state.items():
+        c = log.channels[s]
+        j = np.clip(np.round((edges_t - c.t[0]) * c.rate).astype(np.int64), 0, len(c) - 1)
+        near = np.abs(c.t[j] - edges_t) <= 0.5 / c.rate + 1e-9
+        y = c.values[j]
+        mean[s] = np.diff(y)
+        use[s] = near[:-1] & near[1:]
+        edge = 2.0 * (sig[s] ** 2 + quanta[s] ** 2 / 12.0)
+        var = np.zeros(n)
+        for m, sm in sub_state.items():
+            coef = np.interp(np.arange(n), probe, dfdx[x][m])
+            var += coef**2 * (sig[sm] ** 2 + quanta[sm] ** 2 / 12.0) * B / rates[m]
+        se[s] = np.sqrt(np.maximum(var + edge, 1e-300))
+        model._split[s] = (edge, var)
+    return replace(bins, mean=mean, sig=se, use=use)
+
+
+def check_log_rate(problem: Problem, pairs: Sequence[tuple[str, str]]) -> None:
+    """Refuse a substituted channel sampled too slowly to carry its bin's increment."""
+    for s, _ in pairs:
+        c = problem.log.channels[s]
+        if len(c) < 2 or c.rate * problem.bin_width < 2:
+            raise AbductionError(
+                f"{problem.log.source}: channel {s!r} has {len(c)} samples at"
+                f" {c.rate:.6g} Hz; the decoupled fit needs several per bin of"
+                f" {problem.bin_width:g} s"
+            )
