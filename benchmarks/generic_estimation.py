@@ -1,13 +1,19 @@
 """The generic estimator against the truth and against the motor's reduced model.
 
     python benchmarks/generic_estimation.py [--json] [--skip-motor] [--samples 16]
+        [--repeats 5] [--replay]
 
 Prints, for the three-tank (the built-in scenario's 1500 s log, leak and clog from 300 s) the
 fit time (the second of two fits: the first compiles), the evaluations and engine calls, and
 each fault against the truth; for the motor (the overheating scenario's 1200 s log) the
-reduced model's and the generic estimator's fit time, T_w(t) against the truth and against
-each other (RMS over 1 s bins), and the verdicts of ``explain --log`` from each estimate with
-their robust/fragile flags.  Every log is a simulation of the scenario's own plant (its
+reduced model's and the generic estimator's fit time (each fitted once to compile, then
+``--repeats`` times in turn, A B A B ..., in this one process: the median of each and the
+ratio of the medians), T_w(t) against the truth and against each other (RMS over 1 s bins),
+and the verdicts of ``explain --log`` from each estimate with their robust/fragile flags.
+The generic estimator takes the motor's current and speed from the log (the plant's
+``estimation.substitute``, :mod:`counterfault.abduction.decoupled`); ``--replay`` adds the
+generic estimator with every state stepped at the scenario's dt (``method="replay"``, a
+single timed fit of several minutes).  Every log is a simulation of the scenario's own plant (its
 noise, its closed loop) recorded as an analyst has it (Log.from_result).
 """
 
@@ -15,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import time
 from dataclasses import replace
 
@@ -75,7 +82,7 @@ def tank() -> dict:
     }
 
 
-def motor(samples: int) -> dict:
+def motor(samples: int, repeats: int, replay: bool) -> dict:
     from counterfault.abduction.counterfactual import explain_log
     from counterfault.abduction.estimate import abduce
     from counterfault.io.scenario import load_scenario
@@ -86,15 +93,27 @@ def motor(samples: int) -> dict:
     del res
     out: dict = {"log_s": case.options.duration}
     ests = {}
-    for method in ("reduced", "generic"):
+    methods = ("reduced", "generic") + (("replay",) if replay else ())
+    times: dict[str, list[float]] = {m: [] for m in methods}
+    for m in ("reduced", "generic"):
+        abduce(case, log, method=m)  # compiles
+    for _ in range(repeats):
+        for m in ("reduced", "generic"):
+            t = time.perf_counter()
+            ests[m] = abduce(case, log, method=m)
+            times[m].append(time.perf_counter() - t)
+    if replay:
         t = time.perf_counter()
-        est = abduce(case, log, method=method)
-        wall = time.perf_counter() - t
-        ests[method] = est
+        ests["replay"] = abduce(case, log, method="replay")
+        times["replay"].append(time.perf_counter() - t)
+    for method in methods:
+        est = ests[method]
+        wall = statistics.median(times[method])
         tb = bins_of(t_rec, tw_true, est.hidden_t, est.bin_width)
         tw = est.hidden["T_w"]
         out[method] = {
             "fit_s": wall,
+            "fit_s_all": times[method],
             "nfev": est.nfev,
             "engine_calls": est.engine_calls,
             "fit": est.fit,
@@ -102,9 +121,11 @@ def motor(samples: int) -> dict:
             "Tw_band_covers_truth": float(np.mean((tw[0] <= tb) & (tb <= tw[2]))),
             "faults": {k: [f.magnitude, f.sd, f.determined_by] for k, f in est.faults.items()},
         }
-    a, b = ests["reduced"].hidden["T_w"][1], ests["generic"].hidden["T_w"][1]
-    out["Tw_rms_generic_vs_reduced_K"] = float(np.sqrt(np.mean((a - b) ** 2)))
-    out["time_ratio_generic_over_reduced"] = out["generic"]["fit_s"] / out["reduced"]["fit_s"]
+    a = ests["reduced"].hidden["T_w"][1]
+    for m in methods[1:]:
+        b = ests[m].hidden["T_w"][1]
+        out[f"Tw_rms_{m}_vs_reduced_K"] = float(np.sqrt(np.mean((a - b) ** 2)))
+        out[f"time_ratio_{m}_over_reduced"] = out[m]["fit_s"] / out["reduced"]["fit_s"]
     verdicts = {}
     for method, est in ests.items():
         ex = explain_log(case, log, estimate=est, samples=samples, record_rate=None)
@@ -117,11 +138,12 @@ def motor(samples: int) -> dict:
             for v in ex.verdicts
         }
     out["verdicts"] = verdicts
-    out["verdicts_and_flags_equal"] = all(
-        verdicts["reduced"][k][0] == verdicts["generic"][k][0]
-        and verdicts["reduced"][k][2] == verdicts["generic"][k][2]
-        for k in verdicts["reduced"]
-    )
+    for m in methods[1:]:
+        out[f"verdicts_and_flags_equal_{m}"] = all(
+            verdicts["reduced"][k][0] == verdicts[m][k][0]
+            and verdicts["reduced"][k][2] == verdicts[m][k][2]
+            for k in verdicts["reduced"]
+        )
     return out
 
 
@@ -130,6 +152,8 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--skip-motor", action="store_true")
     ap.add_argument("--samples", type=int, default=16)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--replay", action="store_true")
     args = ap.parse_args()
     import os
     import platform
@@ -140,7 +164,7 @@ def main() -> None:
         "three_tank": tank(),
     }
     if not args.skip_motor:
-        out["motor"] = motor(args.samples)
+        out["motor"] = motor(args.samples, args.repeats, args.replay)
     if args.json:
         print(json.dumps(out, indent=1))
         return
@@ -156,18 +180,20 @@ def main() -> None:
         )
     if "motor" in out:
         m = out["motor"]
-        for method in ("reduced", "generic"):
+        methods = [k for k in ("reduced", "generic", "replay") if k in m]
+        for method in methods:
             r = m[method]
             print(
-                f"motor {m['log_s']:g} s log, {method}: fit {r['fit_s']:.2f} s, T_w RMS vs"
-                f" truth {r['Tw_rms_vs_truth_K']:.3f} K (band covers"
-                f" {r['Tw_band_covers_truth']:.0%})"
+                f"motor {m['log_s']:g} s log, {method}: fit {r['fit_s']:.2f} s (median of"
+                f" {len(r['fit_s_all'])}), {r['nfev']} evaluations, T_w RMS vs truth"
+                f" {r['Tw_rms_vs_truth_K']:.3f} K (band covers {r['Tw_band_covers_truth']:.0%})"
             )
-        print(
-            f"  T_w generic vs reduced {m['Tw_rms_generic_vs_reduced_K']:.3f} K RMS; time"
-            f" ratio {m['time_ratio_generic_over_reduced']:.1f}; verdicts and robust flags"
-            f" equal: {m['verdicts_and_flags_equal']}"
-        )
+        for method in methods[1:]:
+            print(
+                f"  {method}: T_w vs reduced {m[f'Tw_rms_{method}_vs_reduced_K']:.3f} K RMS;"
+                f" time ratio {m[f'time_ratio_{method}_over_reduced']:.2f}; verdicts and robust"
+                f" flags equal: {m[f'verdicts_and_flags_equal_{method}']}"
+            )
 
 
 if __name__ == "__main__":

@@ -323,6 +323,32 @@ def test_the_motor_through_the_decoupled_generic_estimator(motor_log, monkeypatc
     assert abs(f1.magnitude - g1.magnitude) < 0.2 * g1.sd
 
 
+def test_a_timed_motor_fault_is_estimated_with_and_without_its_onset():
+    """FEF1 (+0.10 ohm) from 200 s beside the overheating faults, 1200 s log (issue 18 names
+    this case: the reduced model refused it).  Given the onset, and estimated from a guess of
+    600 s: the size within two sd plus 5e-5 ohm of the truth (its sd, 1.1e-5 ohm, is below
+    the decoupled model's own error: T_w off by 0.03 K RMS moves R by 3.5e-5 ohm; measured
+    error 2.3e-5), the onset within three sd of 200 s, every channel adequate; the healthy k
+    stays at its prior (the Gauss-Newton polish: trf alone stopped on the k/FEF4 ridge at
+    five prior sd)."""
+    from counterfault.scm.interventions import Fault
+
+    case = load_scenario("overheating").case()
+    fac = case.factual
+    truth = replace(fac, faults=tuple(fac.faults) + (Fault("FEF1", 0.10, 200.0, np.inf),))
+    log = truth_log(replace(case, factual=truth), 1000.0)
+    for start, onsets in ((200.0, ()), (600.0, ("FEF1",))):
+        guess = replace(fac, faults=tuple(fac.faults) + (Fault("FEF1", 0.05, start, np.inf),))
+        est = abduce(replace(case, factual=guess), log, fit_onsets=onsets)
+        assert est.method == "generic" and est.adequate, est.fit
+        fe = est.faults["FEF1"]
+        assert abs(fe.magnitude - 0.10) <= 2.0 * fe.sd + 5e-5, fe
+        if onsets:
+            assert abs(fe.onset - 200.0) <= 3.0 * fe.onset_sd, fe
+        k = est.parameters["k"]
+        assert abs(k.estimate - case.nominal["k"]) < k.prior.sd, k
+
+
 def test_a_plant_file_with_substituted_sensors_estimates_through_the_decoupled_model(tmp_path):
     """The test-only mass-spring-damper with both states measured and substituted: every
     equation fitted in integral form, no state stepped.  Over three noise seeds the faults lie

@@ -571,8 +571,7 @@ def fit(problem: Problem, start: Estimate | None = None, decouple: bool = True) 
             f" ({sol.message.rstrip('.')}; cost {sol.cost:.4g} after {sol.nfev} evaluations):"
             " no estimate, no verdict"
         )
-    x = sol.x
-    Jm = jac(x)
+    x, Jm = _polish(sol.x, resid, jac, coords)
     r_data = cache[x.tobytes()]
     n_data = r_data.size
     chi2 = float(np.sum(r_data**2))
@@ -585,6 +584,11 @@ def fit(problem: Problem, start: Estimate | None = None, decouple: bool = True) 
     d = np.sqrt(np.maximum(np.diag(H), 1e-300))
     cov = np.linalg.pinv(H / np.outer(d, d)) / np.outer(d, d) * s2
     cov = 0.5 * (cov + cov.T)
+    # a fault acts from the first step at or after its onset: the model sees the onset only
+    # to within its step (the decoupled model's 50 ms), a uniform error of that width
+    step = float(getattr(model, "dt", problem.dt))
+    for j in onset_j:
+        cov[j, j] += step**2 / 12.0
     sd_x = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     # what the data alone determine: the information of the data residuals only (the prior
     # rows left out), regularised so that a ridge the priors close shows as a huge sd
@@ -691,6 +695,29 @@ def fit(problem: Problem, start: Estimate | None = None, decouple: bool = True) 
         n_data=int(n_data),
         information=H,
     )
+
+
+def _polish(x, resid, jac, coords: _Coords, steps: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Newton steps from the solver's answer, each kept only if it lowers the cost;
+    returns the point and its Jacobian.
+
+    trf's trust region is scaled by the Jacobian's columns (``x_scale="jac"``): along a ridge
+    that only a prior closes (a healthy value and the fault that shifts it, k and FEF4) the
+    scaled steps are tiny, and trf stops where the ridge was reached, not at the prior's
+    centre (on the motor with an onset to find: k at 5 prior sd, prior chi-square 25).  The
+    problem is nearly linear there, so one full step lands on the MAP."""
+    J = jac(x)
+    r = resid(x)
+    for _ in range(steps):
+        d = np.sqrt(np.maximum(np.sum(J**2, axis=0), 1e-300))
+        dx = -np.linalg.lstsq(J / d, r, rcond=None)[0] / d
+        xn = np.clip(x + dx, coords.lower, coords.upper)
+        rn = resid(xn)
+        if not float(rn @ rn) < float(r @ r) * (1.0 - 1e-12):
+            break
+        x, r = xn, rn
+        J = jac(x)
+    return x, J
 
 
 #: onsets tried per estimated onset before the local fit (the cost is far from quadratic in an
