@@ -376,6 +376,44 @@ def test_a_plant_file_with_substituted_sensors_estimates_through_the_decoupled_m
         abduce(case, Log(log.source, chans, dict(log.inputs)))
 
 
+def test_the_scenario_chooses_the_estimator_and_a_bad_choice_is_refused(tmp_path):
+    """[abduction] method: "replay" steps every state although the plant substitutes some;
+    "reduced" on a plant without a reduced model is refused by name (the CLI: exit 2)."""
+    from typer.testing import CliRunner
+
+    import counterfault as cf
+    from counterfault.cli import app
+
+    data = MSD.replace("[estimation]\n", '[estimation]\nsubstitute = ["x", "v"]\n')
+    (tmp_path / "msd.toml").write_text(data)
+    text = MSD_SCENARIO.format(plant=tmp_path / "msd.toml")
+    (tmp_path / "replay.toml").write_text(text + '\n[abduction]\nmethod = "replay"\n')
+    (tmp_path / "reduced.toml").write_text(text + '\n[abduction]\nmethod = "reduced"\n')
+    case = load_scenario(tmp_path / "replay.toml").case()
+    res = simulate(
+        case.plant,
+        [case.factual],
+        controller=case.controller,
+        exogenous=case.exogenous,
+        options=replace(case.options, record_rate=100.0),
+        sensors=case.sensors,
+        seeds=(case.seed,),
+        nominal=case.nominal,
+    )
+    log = Log.from_result(res, 0)
+    est = cf.abduce(tmp_path / "replay.toml", log)
+    assert est.method == "generic" and est.adequate
+    assert not any(n.startswith("decoupled") for n in est.notes)
+    with pytest.raises(AbductionError, match="has no reduced model"):
+        cf.abduce(tmp_path / "reduced.toml", log)
+    traj = tmp_path / "trajectory.parquet"
+    res.frame(0).to_parquet(traj)
+    args = ["abduce", str(tmp_path / "reduced.toml"), str(traj), "--out", str(tmp_path / "o")]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 2 and "has no reduced model" in r.output, r.output
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.parametrize(
     "substitute, message",
     [

@@ -234,11 +234,14 @@ def _abduction_options(scenario: Any) -> dict[str, Any]:
     ab = getattr(scenario, "abduction", None)
     if ab is None:
         return {}
-    return {
+    opts: dict[str, Any] = {
         "tolerances": dict(ab.priors),
         "bin_width": ab.bin_width,
         "adequacy_limit": ab.adequacy_limit,
     }
+    if ab.method != "auto":
+        opts["method"] = ab.method
+    return opts
 
 
 def _merged(base: Mapping[str, float], given: Any, plant: Plant, name: str) -> dict[str, float]:
@@ -369,6 +372,7 @@ def diagnose(
     source = _scenario(scenario)
     case = case_of(source)
     opts = _abduction_options(source) | options
+    opts.pop("method", None)  # a diagnosis picks the estimator per hypothesis
     if healthy_log is not None:
         opts["healthy_log"] = _log_of(healthy_log, case, columns, "healthy_log")
     return _diagnose(case, _log_of(log, case, columns), max_faults=max_faults, **opts)

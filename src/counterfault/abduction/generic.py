@@ -28,6 +28,12 @@ Laplace covariance ``s^2 (J^T J)^-1`` (``s^2`` the reduced chi-square when above
 such a fault is ``determined_by = "prior"`` when the data alone (the prior rows left out of
 the information matrix) would leave its sd more than twice the posterior's.
 
+Where the plant names sensors in ``estimation.substitute`` (the motor: its current and
+speed), those fast states are read from the log and their equations fitted in integral form,
+and only the slow rest is stepped (:mod:`counterfault.abduction.decoupled`): the same fit at
+a small part of the cost.  After trf, up to three Gauss-Newton steps (kept only where the cost
+falls) finish the walk along ridges that only a prior closes.
+
 What it does not do (docs/abduction.md): multiple shooting.  A channel whose signal
 integrates another (the motor's angle) drifts in a free open-loop run; a plant leaves it out
 of ``estimation.channels`` and fits the channel it integrates.

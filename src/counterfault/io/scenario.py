@@ -697,6 +697,13 @@ class AbductionSpec(_Model):
     adequacy_limit: float = Field(
         3.0, gt=0, le=100, description="largest accepted normalised RMS residual per channel"
     )
+    method: Literal["auto", "reduced", "generic", "replay"] = Field(
+        "auto",
+        description="the estimator: auto (the plant's reduced model where it has one and every"
+        " candidate fault acts over the whole log, else generic), reduced, generic (the"
+        " plant's own mechanisms, its substituted sensors' states from the log) or replay"
+        " (generic with every state stepped)",
+    )
 
 
 class Scenario(_Model):
