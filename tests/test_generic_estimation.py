@@ -414,6 +414,73 @@ def test_the_scenario_chooses_the_estimator_and_a_bad_choice_is_refused(tmp_path
     assert not (tmp_path / "o").exists()
 
 
+def test_residual_structure_is_about_one_for_white_noise_and_large_for_a_course():
+    """The statistic is chi-square over its 40 degrees of freedom for white residuals (95 %
+    within 0.6-1.5 for 1200 bins: a fixed seed well inside), and a slow course of half the
+    noise's size (a sine over 400 bins: 1 + 30 * 0.5^2 / 2 = 4.75 expected) lifts it past
+    the limit of 3, which the RMS alone would not notice (1.06)."""
+    from counterfault.abduction.problem import STRUCTURE_LIMIT, residual_structure
+
+    z = np.random.default_rng(7).standard_normal(1200)
+    assert 0.6 < residual_structure(z) < 1.5
+    course = 0.5 * np.sin(2 * np.pi * np.arange(1200) / 400.0)
+    assert residual_structure(z + course) > STRUCTURE_LIMIT
+    assert residual_structure(z + 5.0) == pytest.approx(residual_structure(z))  # RMS's job
+    assert np.isnan(residual_structure(z[:19]))
+
+
+def test_a_motor_with_a_third_thermal_node_is_not_explained(motor_log):
+    """A log from a motor whose winding reaches the housing through a core node (R_wh split
+    in halves, 10 J/K between): both estimators fit it with every RMS residual near 1, and
+    the 95 % band of T_w(t) misses the truth (issue 18); the residuals' course in time gives
+    it away, so neither gives a verdict."""
+    from counterfault.scm.expr import Expression as E
+    from counterfault.scm.model import Parameter, State
+
+    case, _, _ = motor_log
+    P = case.plant
+    states = []
+    for st in P.states:
+        if st.name == "T_w":
+            st = replace(st, derivative=E("(P_cu - (T_w - T_m) / R_wm) / C_w"))
+        elif st.name == "T_h":
+            st = replace(st, derivative=E("(P_h + (T_m - T_h) / R_mh - (T_h - T_a) / R_ha) / C_h"))
+        states.append(st)
+    states.append(State("T_m", "K", "core", E("((T_w - T_m) / R_wm - (T_m - T_h) / R_mh) / C_m")))
+    extra = {"R_wm": 0.965, "R_mh": 0.965, "C_m": 10.0}
+    params = tuple(P.parameters) + tuple(Parameter(k, v, "1", k) for k, v in extra.items())
+    initial = {**dict(P.initial), "T_m": lambda p, u: u["T_a"]}
+
+    def probes(p, u):
+        return [dict(pr, T_m=pr["T_h"]) for pr in P.stiff_probes(p, u)]
+
+    P3 = replace(
+        P,
+        name="dc_motor_3node",
+        states=tuple(states),
+        parameters=params,
+        initial=initial,
+        stiff_probes=probes,
+    )
+    world = replace(case.factual, parameters={**dict(case.factual.parameters), **extra})
+    res = simulate(
+        P3,
+        [world],
+        controller=case.controller,
+        exogenous=case.exogenous,
+        options=replace(case.options, record_rate=1000.0),
+        sensors=case.sensors,
+        seeds=(case.seed,),
+        nominal={**dict(case.nominal), **extra},
+    )
+    log = Log.from_result(res, 0)
+    for method in ("reduced", "generic"):
+        est = abduce(case, log, method=method)
+        assert max(est.fit.values()) < 1.5, est.fit  # the RMS alone would accept it
+        assert not est.adequate and est.structure["T_h"] > est.structure_limit, est.structure
+        assert "follow a course in time the model lacks" in est.inadequacy()
+
+
 @pytest.mark.parametrize(
     "substitute, message",
     [

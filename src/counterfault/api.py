@@ -238,6 +238,7 @@ def _abduction_options(scenario: Any) -> dict[str, Any]:
         "tolerances": dict(ab.priors),
         "bin_width": ab.bin_width,
         "adequacy_limit": ab.adequacy_limit,
+        "structure_limit": ab.structure_limit,
     }
     if ab.method != "auto":
         opts["method"] = ab.method
@@ -373,6 +374,7 @@ def diagnose(
     case = case_of(source)
     opts = _abduction_options(source) | options
     opts.pop("method", None)  # a diagnosis picks the estimator per hypothesis
+    opts.pop("structure_limit", None)  # and judges its hypotheses by its own rules
     if healthy_log is not None:
         opts["healthy_log"] = _log_of(healthy_log, case, columns, "healthy_log")
     return _diagnose(case, _log_of(log, case, columns), max_faults=max_faults, **opts)

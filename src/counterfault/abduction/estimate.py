@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from counterfault.abduction.problem import (
+    STRUCTURE_LIMIT,
     AbductionError,
     Estimate,
     FaultEstimate,
@@ -44,6 +45,7 @@ from counterfault.abduction.problem import (
     Prior,
     Problem,
     _sensor_table,
+    residual_structure,
 )
 from counterfault.scm.interventions import World
 from counterfault.scm.model import Plant
@@ -100,6 +102,7 @@ def abduce_problem(
     method: str = "auto",
     max_iterations: int | None = None,
     fit_onsets: tuple[str, ...] = (),
+    structure_limit: float = STRUCTURE_LIMIT,
 ) -> Estimate:
     """Estimate the factual plant from ``log`` (see :class:`Problem` for the arguments).
 
@@ -132,6 +135,7 @@ def abduce_problem(
         dt,
         max_iterations,
         tuple(fit_onsets),
+        structure_limit,
     )
     rm = reduced_model(plant)
     if method == "reduced" and rm is None:
@@ -246,6 +250,7 @@ def _fit_reduced(problem: Problem, rm: ModuleType) -> Estimate:
     sol = least_squares(resid, x0, method="trf", x_scale="jac")
     r = rm.residuals(values(sol.x), F)
     fit = {c: float(np.sqrt(np.mean(r[c] ** 2))) for c in channels}
+    structure = {c: residual_structure(r[c]) for c in channels}
     n_data = sum(r[c].size for c in channels)
     chi2 = float(sum(np.sum(r[c] ** 2) for c in channels))
     s2 = max(1.0, chi2 / max(n_data - len(names), 1))
@@ -327,6 +332,8 @@ def _fit_reduced(problem: Problem, rm: ModuleType) -> Estimate:
         faults=faults,
         fit=fit,
         adequacy_limit=adequacy_limit,
+        structure=structure,
+        structure_limit=problem.structure_limit,
         hidden_t=F.t,
         hidden=hidden,
         template=template,

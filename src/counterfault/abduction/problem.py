@@ -28,6 +28,11 @@ class AbductionError(ValueError):
     """An estimate that cannot be made (no reduced model for the plant, too short a log)."""
 
 
+#: bins per batch of the residual-structure statistic, and its default limit
+STRUCTURE_WINDOW = 30
+STRUCTURE_LIMIT = 3.0
+
+
 class InadequateModel(AbductionError):
     """The fitted model does not explain the log: no verdict is given."""
 
@@ -137,10 +142,16 @@ class Estimate:
     prior_chi2: float = math.nan
     n_data: int = 0
     information: np.ndarray | None = field(default=None, repr=False, compare=False)
+    #: channel -> the structure of its normalised residuals over time (residual_structure:
+    #: about 1 for white residuals), and the largest accepted
+    structure: Mapping[str, float] = field(default_factory=dict)
+    structure_limit: float = STRUCTURE_LIMIT
 
     @property
     def adequate(self) -> bool:
-        return all(v <= self.adequacy_limit for v in self.fit.values())
+        return all(v <= self.adequacy_limit for v in self.fit.values()) and not any(
+            v > self.structure_limit for v in self.structure.values()
+        )
 
     def inadequacy(self) -> str:
         """Why no verdict is given: the channels the model does not explain.
@@ -157,19 +168,31 @@ class Estimate:
         'the fitted model explains the log: every normalised RMS residual is at most 3 (...)'
         """
         bad = {k: v for k, v in self.fit.items() if v > self.adequacy_limit}
-        if not bad:
+        shaped = {k: v for k, v in self.structure.items() if v > self.structure_limit}
+        if not bad and not shaped:
             worst = max(self.fit, key=lambda k: self.fit[k], default=None)
             shown = f" (worst: {worst} {self.fit[worst]:.3g})" if worst is not None else ""
             return (
                 f"the fitted model explains the log: every normalised RMS residual is at most"
                 f" {self.adequacy_limit:g}{shown}"
             )
-        worst = ", ".join(f"{k}: {v:.3g}" for k, v in bad.items())
+        why = []
+        if bad:
+            worst = ", ".join(f"{k}: {v:.3g}" for k, v in bad.items())
+            why.append(
+                f"normalised RMS residual {worst}; at most {self.adequacy_limit:g} is accepted"
+            )
+        if shaped:
+            worst = ", ".join(f"{k}: {v:.3g}" for k, v in shaped.items())
+            why.append(
+                f"the residuals follow a course in time the model lacks (structure {worst}:"
+                f" the variance of their {STRUCTURE_WINDOW}-bin means over that of white"
+                f" noise; at most {self.structure_limit:g} is accepted)"
+            )
         return (
-            f"the fitted model does not explain the log (normalised RMS residual {worst};"
-            f" at most {self.adequacy_limit:g} is accepted): the log may come from another plant,"
-            " carry a corrupted channel, or a fault that is not among the scenario's candidates."
-            " No verdict is given."
+            f"the fitted model does not explain the log ({'; '.join(why)}): the log may come"
+            " from another plant, carry a corrupted channel, or a fault that is not among the"
+            " scenario's candidates. No verdict is given."
         )
 
     def values(self, x: np.ndarray | None = None) -> dict[str, float]:
@@ -531,6 +554,24 @@ class Estimate:
         return df
 
 
+def residual_structure(z: np.ndarray, window: int = STRUCTURE_WINDOW) -> float:
+    """How much a channel's normalised residuals (in time order) follow a course of their
+    own: ``window`` times the variance of their means over consecutive batches of ``window``
+    bins (fewer where the channel has under ten batches), about 1 for white residuals
+    (chi-square over its degrees of freedom: with 40 batches it passes 2.1 once in a
+    million), far more where the model lacks a dynamic (a third thermal node between
+    winding and housing: 5.8 and 22 on the housing temperature of the motor's reduced and
+    generic fits).  A constant offset is left to the RMS residual.  NaN below 20 bins."""
+    z = np.asarray(z, dtype=float)
+    z = z[np.isfinite(z)]
+    if z.size < 20:
+        return math.nan
+    w = max(2, min(window, z.size // 10))
+    m = z.size // w
+    means = z[: m * w].reshape(m, w).mean(axis=1)
+    return float(np.var(means) * w)
+
+
 @contextlib.contextmanager
 def one_blas_thread() -> Iterator[None]:
     """Hold BLAS to one thread inside a fit: its linear algebra is small (a few thousand rows,
@@ -630,6 +671,8 @@ class Problem:
     max_iterations: int | None = None
     #: candidate faults whose onset is estimated (the template's ``start`` the first guess)
     fit_onsets: tuple[str, ...] = ()
+    #: the largest accepted residual structure per channel (:func:`residual_structure`)
+    structure_limit: float = STRUCTURE_LIMIT
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fit_onsets", tuple(self.fit_onsets))
@@ -644,6 +687,11 @@ class Problem:
                 raise AbductionError(f"prior for unknown parameter {p!r}")
             if isinstance(v, bool) or not (math.isfinite(v) and 0.0 <= v < 1.0):
                 raise AbductionError(f"prior tolerance of {p!r} must be in [0, 1), got {v!r}")
+        if isinstance(self.structure_limit, bool) or not self.structure_limit > 1.0:
+            raise AbductionError(
+                f"structure_limit must be a number > 1 (white residuals give about 1), got"
+                f" {self.structure_limit!r}"
+            )
         if not (math.isfinite(self.bin_width) and self.bin_width > 0):
             raise AbductionError(f"bin_width must be a finite number > 0 s, got {self.bin_width!r}")
 

@@ -697,6 +697,14 @@ class AbductionSpec(_Model):
     adequacy_limit: float = Field(
         3.0, gt=0, le=100, description="largest accepted normalised RMS residual per channel"
     )
+    structure_limit: float = Field(
+        3.0,
+        gt=1,
+        le=1000,
+        description="largest accepted structure of a channel's residuals over time (the"
+        " variance of their 30-bin means over that of white noise; about 1 when the model"
+        " explains the log)",
+    )
     method: Literal["auto", "reduced", "generic", "replay"] = Field(
         "auto",
         description="the estimator: auto (the plant's reduced model where it has one and every"
