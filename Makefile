@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-$(shell cksum pyproject.toml | cut -d' ' -f1)
 
-.PHONY: demo test test-slow bench lint clean
+.PHONY: demo test test-slow bench lint clean vendor-plotly
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -28,6 +28,10 @@ test-slow: $(STAMP)
 ## bench: the engine benchmark (prints figures; see docs/performance.md)
 bench: $(STAMP)
 	$(PY) benchmarks/engine.py
+
+## vendor-plotly: refresh the plotly.js basic bundle the HTML report inlines (needs npm)
+vendor-plotly:
+	python3 tools/vendor_plotly.py $(PLOTLY_JS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks examples

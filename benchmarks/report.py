@@ -1,18 +1,21 @@
 """Size and opening time of the overheating report (docs/report.md).
 
-    python benchmarks/report.py [--opens 5] [--keep PATH | --report PATH] [--screenshot PNG]
+    python benchmarks/report.py [--opens 5] [--fresh] [--keep PATH | --report PATH]
+                                [--plotly-js FILE|full] [--screenshot PNG]
 
-Builds the report of ``counterfault reproduce overheating`` (the whole 1200 s run; or takes
-the one ``--report`` names, e.g. out/reproduce/overheating/report.html), then opens
-it ``--opens`` times in Debian's chromium (headless, Playwright, offline) and prints the file
-size, the time from navigation to the page's ready flag (median, min, max; each open in a
-fresh page of one browser) and where it goes: until report.js starts (the HTML parsed and
-plotly.js evaluated) and from there until every figure is drawn, and the CPU time the page's
-renderer process spent until ready (Chrome DevTools' ``Performance.getMetrics``
-``ProcessTime``; its main thread's ``ThreadTime``), which a loaded machine does not inflate
-the way it does wall time.  The load average is printed too.  ``--plotly-js FILE`` swaps the
-inlined plotly.js for another build of it (to measure a partial bundle such as npm's
-plotly.js-basic-dist-min of the same version; the report does not ship one).
+Builds the report of ``counterfault reproduce overheating`` (the whole 1200 s run; or takes the
+one ``--report`` names, e.g. out/reproduce/overheating/report.html), then opens it ``--opens``
+times in Debian's chromium (headless, Playwright, offline) and prints the file size, the time
+from navigation to the page's ready flag (median, min, max; each open in a fresh page of one
+browser; with ``--fresh`` each open in a browser of its own, started before the clock starts:
+no cache of an earlier open, as on a double-click) and where it goes: until report.js starts
+(the HTML parsed and plotly.js evaluated) and from there until every figure is drawn, and the
+CPU time the page's renderer process spent until ready (Chrome DevTools'
+``Performance.getMetrics`` ``ProcessTime``; its main thread's ``ThreadTime``), which a loaded
+machine does not inflate the way it does wall time. The load average is printed too.
+``--plotly-js FILE`` swaps the inlined plotly.js (the vendored basic bundle) for another build
+of it; ``--plotly-js full`` for the full bundle of the plotly wheel (``pip install plotly``),
+the one the report inlined before, to compare.
 """
 
 from __future__ import annotations
@@ -42,14 +45,17 @@ def main() -> None:
     ap.add_argument("--opens", type=int, default=5)
     ap.add_argument("--keep", type=Path, help="write the report here (default: a temp file)")
     ap.add_argument("--report", type=Path, help="open this report instead of building one")
-    ap.add_argument("--plotly-js", type=Path, help="measure with this plotly.js build inlined")
+    ap.add_argument(
+        "--plotly-js", help="measure with this plotly.js build inlined (a file, or 'full')"
+    )
+    ap.add_argument("--fresh", action="store_true", help="a new browser for each open")
     ap.add_argument("--screenshot", type=Path, help="save a screenshot of the first open")
     a = ap.parse_args()
 
     from playwright.sync_api import sync_playwright
 
     from counterfault.io.scenario import load_scenario
-    from counterfault.report.html import write_report
+    from counterfault.report.html import plotly_js_bundle, write_report
     from counterfault.responsibility.analysis import explain
 
     if a.report is not None:
@@ -64,19 +70,32 @@ def main() -> None:
         t2 = time.perf_counter()
         print(f"explain {t1 - t0:.1f} s, write_report {t2 - t1:.2f} s")
     if a.plotly_js is not None:
-        from plotly.offline import get_plotlyjs
+        if a.plotly_js == "full":
+            from plotly.offline import get_plotlyjs
 
+            other = get_plotlyjs()
+        else:
+            other = Path(a.plotly_js).read_text(encoding="utf-8")
         text = path.read_text(encoding="utf-8")
-        assert text.count(get_plotlyjs()) == 1, "the report does not inline this plotly.js"
+        ours = plotly_js_bundle()
+        assert text.count(ours) == 1, "the report does not inline the vendored plotly.js"
         path = Path(tempfile.mkdtemp()) / "swapped.html"
-        path.write_text(text.replace(get_plotlyjs(), a.plotly_js.read_text()), encoding="utf-8")
+        path.write_text(text.replace(ours, other), encoding="utf-8")
         print(f"plotly.js swapped for {a.plotly_js}")
     print(f"size {path.stat().st_size / 1e6:.2f} MB ({path.stat().st_size} bytes)")
     ready, script, drawn, cpu, main = [], [], [], [], []
+    load0 = os.getloadavg()[0]
     with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=shutil.which("chromium"), args=ARGS)
-        ctx = b.new_context(offline=True, viewport={"width": 1280, "height": 900})
+
+        def launch():
+            b = p.chromium.launch(executable_path=shutil.which("chromium"), args=ARGS)
+            return b, b.new_context(offline=True, viewport={"width": 1280, "height": 900})
+
+        b, ctx = launch()
         for k in range(a.opens):
+            if a.fresh and k > 0:
+                b.close()
+                b, ctx = launch()
             page = ctx.new_page()
             cdp = ctx.new_cdp_session(page)
             cdp.send("Performance.enable")
@@ -105,11 +124,15 @@ def main() -> None:
     def fmt(v: list[float]) -> str:
         return f"median {statistics.median(v):.2f} s (min {min(v):.2f}, max {max(v):.2f})"
 
-    print(f"ready after navigation: {fmt(ready)} over {a.opens} opens")
+    how = "each in a fresh browser" if a.fresh else "in one browser"
+    print(f"ready after navigation: {fmt(ready)} over {a.opens} opens ({how})")
+    print(f"  the first open: {ready[0]:.2f} s, renderer CPU {cpu[0]:.2f} s")
     print(f"  until report.js starts (HTML parsed, plotly.js evaluated): {fmt(script)}")
     print(f"  decoding and drawing every figure: {fmt(drawn)}")
     print(f"renderer CPU until ready: {fmt(cpu)}; its main thread {fmt(main)}")
-    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    print(
+        f"load average {load0:.2f} before, {os.getloadavg()[0]:.2f} after, {os.cpu_count()} cores"
+    )
 
 
 if __name__ == "__main__":

@@ -290,12 +290,12 @@ def test_a_drag_zoom_switches_to_a_finer_level_within_the_point_budget(overheati
 def test_a_page_without_its_plotly_js_says_so_and_sets_the_error_flag(browser, reports, tmp_path):
     """What the checks above would meet on a broken report: the ready flag is ``error``, the
     reason is on the page for people, and the console has an error."""
-    from plotly.offline import get_plotlyjs
+    from counterfault.report.html import plotly_js_bundle
 
     html = reports["overheating"][1].read_text(encoding="utf-8")
-    assert html.count(get_plotlyjs()) == 1
+    assert html.count(plotly_js_bundle()) == 1
     broken = tmp_path / "broken.html"
-    broken.write_text(html.replace(get_plotlyjs(), ""), encoding="utf-8")
+    broken.write_text(html.replace(plotly_js_bundle(), ""), encoding="utf-8")
     o = _open(browser, broken, tmp_path / "broken.png")
     try:
         assert o.page.evaluate("document.body.dataset.ready") == "error"

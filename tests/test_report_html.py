@@ -136,6 +136,24 @@ def test_a_report_is_one_file_that_loads_nothing(short_explanation, tmp_path):
     assert [f["id"] for f in data["figures"]] == ["fig-trajectories"]
 
 
+def test_the_page_inlines_the_vendored_plotly_js_its_record_names(short_explanation, tmp_path):
+    """The vendored bundle is the one its record names (version, sha256), its licence is
+    beside it, and the page inlines exactly it, once (tools/vendor_plotly.py refreshes)."""
+    import hashlib
+
+    from counterfault.report.html import PLOTLY_JS, plotly_js_bundle
+
+    rec = json.loads((PLOTLY_JS.parent / "plotly-js.json").read_text())
+    raw = PLOTLY_JS.read_bytes()
+    assert hashlib.sha256(raw).hexdigest() == rec["sha256"] and len(raw) == rec["bytes"]
+    assert f"plotly.js (basic - minified) v{rec['version']}" in raw[:400].decode()
+    assert rec["license"] == "MIT"
+    assert "MIT License" in (PLOTLY_JS.parent / "LICENSE.plotly.js").read_text()
+    sc, ex = short_explanation
+    html = write_report(ex, tmp_path / "r.html", case=sc.case()).read_text()
+    assert html.count(plotly_js_bundle()) == 1
+
+
 def test_the_worlds_table_holds_the_cells_of_table_md(short_explanation, tmp_path):
     from counterfault.report.tables import markdown, worlds_table
 

@@ -1,24 +1,27 @@
 """One self-contained HTML report per analysis: ``write_report(result, path)``.
 
-One file that opens by double-click, offline, and can be mailed: plotly.js (from the plotly
-wheel) inlined once, every datum embedded as JSON in ``<script type="application/json"
-id="cf-data">`` (the one source of the tables, the figures and the tests), a
-Content-Security-Policy that forbids every load from outside, and the trajectories as min/max
-pyramids (:mod:`counterfault.report.series`) that the page (``report.js``) decodes and
-re-slices to the zoom.  ``body[data-ready]`` becomes ``1`` once every figure is drawn
-(``error`` on a failure).  The page holds, in the order a reader asks: the case (plant,
-scenario, faults with onsets and sizes, the commit and the command), the verdicts (coloured),
-the tables (the cells of ``table.md`` / ``attribution.md``, formatted by the same functions),
-then the figures: trajectories of the worlds on one shared time axis with thresholds, threshold
-crossings and fault onsets marked; the attribution bars and windows; the estimate's T_w band,
-measured channels and residuals; a study's success rate, per-run table and distributions.
+One file that opens by double-click, offline, and can be mailed: plotly.js (its basic partial
+bundle, vendored in ``report/vendor/``) inlined once, every datum embedded as JSON in ``<script
+type="application/json" id="cf-data">`` (the one source of the tables, the figures and the
+tests), a Content-Security-Policy that forbids every load from outside, and the trajectories as
+min/max pyramids (:mod:`counterfault.report.series`) that the page (``report.js``) decodes and
+re-slices to the zoom. ``body[data-ready]`` becomes ``1`` once every figure is drawn (``error``
+on a failure). The page holds, in the order a reader asks: the case (plant, scenario, faults
+with onsets and sizes, the commit and the command), the verdicts (coloured), the tables (the
+cells of ``table.md`` / ``attribution.md``, formatted by the same functions), then the figures:
+trajectories of the worlds on one shared time axis with thresholds, threshold crossings and
+fault onsets marked; the attribution bars and windows; the estimate's T_w band, measured
+channels and residuals; a study's success rate, per-run table and distributions; a diagnosis'
+answer, hypotheses, fault probabilities, credible set, isolability and its most probable
+hypothesis' fit.
 
 Results handled: :class:`~counterfault.responsibility.analysis.Explanation` (explain,
 reproduce), :class:`~counterfault.abduction.counterfactual.LogExplanation` (explain --log),
 :class:`~counterfault.abduction.estimate.Estimate` (abduce),
-:class:`~counterfault.attribution.analysis.Attribution` (attribute) and
-:class:`~counterfault.experiments.robustness.results.StudyResult` (robustness).  Jinja2 (with
-autoescape: a scenario's text is shown, never run) and plotly are imported here only.
+:class:`~counterfault.attribution.analysis.Attribution` (attribute),
+:class:`~counterfault.experiments.robustness.results.StudyResult` (robustness) and
+:class:`~counterfault.diagnosis.diagnose.Diagnosis` (diagnose).  Jinja2 (with
+autoescape: a scenario's text is shown, never run) is imported here only.
 """
 
 from __future__ import annotations
@@ -193,7 +196,6 @@ class _Page:
 
         import jinja2
         from markupsafe import Markup
-        from plotly.offline import get_plotlyjs
 
         try:
             ver = version("counterfault")
@@ -214,7 +216,7 @@ class _Page:
             trim_blocks=True,
             lstrip_blocks=True,
         )
-        plotly_js = get_plotlyjs()
+        plotly_js = plotly_js_bundle()
         report_js = (_HERE / "report.js").read_text(encoding="utf-8")
         for name, js in (("plotly.js", plotly_js), ("report.js", report_js)):
             if "</script" in js.lower():  # pragma: no cover - would end the script element
@@ -230,6 +232,19 @@ class _Page:
             plotly_js=Markup(plotly_js),
             report_js=Markup(report_js),
         )
+
+
+#: the plotly.js build the page inlines: npm's plotly.js-basic-dist-min (MIT), vendored with its
+#: licence and its record (version, sha256) beside it; ``tools/vendor_plotly.py`` refreshes it
+PLOTLY_JS = _HERE / "vendor" / "plotly-basic.min.js"
+
+
+@lru_cache(maxsize=1)
+def plotly_js_bundle() -> str:
+    """The text of the vendored plotly.js (:data:`PLOTLY_JS`; the basic partial bundle:
+    scatter and bar, all a report draws, in a quarter of the full bundle's size and a third
+    of its opening time, docs/report.md)."""
+    return PLOTLY_JS.read_text(encoding="utf-8")
 
 
 def _plotly_text(obj: Any, key: str = "") -> Any:
