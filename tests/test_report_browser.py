@@ -1,7 +1,8 @@
 """The real reports in a real browser: Debian's chromium, driven by Playwright for Python.
 
-The reports of ``overheating`` (explain, the whole 1200 s run) and of ``attribute
-overdetermined`` are built once per session and opened through ``file://`` in an offline
+The reports of ``overheating`` (explain, the whole 1200 s run), of ``attribute
+overdetermined`` and of a short ``diagnose`` run (``report_pages.diagnose_cli``) are built once
+per session and opened through ``file://`` in an offline
 context whose route aborts, and records, every request that does not start with file:,
 data: or blob:.  Each test reads the page's own state (plotly's ``gd.data``, the report's
 ``window.cfReport``, the table cells) and compares it with the embedded JSON and with the
@@ -25,7 +26,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from report_pages import decode, embedded
+from report_pages import decode, diagnose_cli, embedded
 
 from counterfault.report.html import SIZE_BUDGET, write_report
 from counterfault.report.series import POINT_BUDGET
@@ -144,6 +145,16 @@ def overdetermined(browser, reports, shots):
     o.page.context.close()
 
 
+@pytest.fixture(scope="module")
+def diagnosis(browser, shots, tmp_path_factory):
+    """The report of ``counterfault diagnose`` (FMF1 in a 100 s log; shared with
+    test_report_html.py within one session)."""
+    out = diagnose_cli(tmp_path_factory.getbasetemp() / "diagnose")
+    o = _open(browser, out / "report.html", shots / "diagnosis.png")
+    yield o
+    o.page.context.close()
+
+
 def _clean(o: Opened) -> None:
     assert o.page.evaluate("document.body.dataset.ready") == "1", o.page.evaluate(
         "document.body.dataset.error"
@@ -152,7 +163,7 @@ def _clean(o: Opened) -> None:
     assert o.requests == []
 
 
-@pytest.mark.parametrize("name", ["overheating", "overdetermined"])
+@pytest.mark.parametrize("name", ["overheating", "overdetermined", "diagnosis"])
 def test_the_report_opens_offline_and_draws_without_an_error(name, request):
     o = request.getfixturevalue(name)
     _clean(o)
@@ -174,7 +185,7 @@ def _nan(v: list) -> np.ndarray:
     return np.array([math.nan if x is None else x for x in v], dtype=float)
 
 
-@pytest.mark.parametrize("name", ["overheating", "overdetermined"])
+@pytest.mark.parametrize("name", ["overheating", "overdetermined", "diagnosis"])
 def test_each_figure_draws_the_traces_of_the_embedded_data(name, request):
     o = request.getfixturevalue(name)
     data = embedded(o.path)
@@ -303,3 +314,30 @@ def test_a_page_without_its_plotly_js_says_so_and_sets_the_error_flag(browser, r
         assert [t for t, _ in o.console] == ["error"] and o.requests == []
     finally:
         o.page.context.close()
+
+
+def test_the_diagnosis_report_draws_its_bars_and_shows_the_python_formatted_cells(diagnosis):
+    import json
+
+    _clean(diagnosis)
+    j = json.loads((diagnosis.path.parent / "diagnosis.json").read_text())
+    x, y = diagnosis.page.evaluate(
+        """() => { const t = document.getElementById('fig-marginals').data[0];
+        return [Array.from(t.x), Array.from(t.y)]; }"""
+    )
+    assert x == list(j["marginals"]) and y == pytest.approx(list(j["marginals"].values()))
+    data = embedded(diagnosis.path)
+    for tid in ("diagnosis-hypotheses", "diagnosis-marginals", "diagnosis-credible"):
+        t = data["tables"][tid]
+        assert _cells(diagnosis.page, tid) == list(zip(t["keys"], t["rows"], strict=True))
+    answer = diagnosis.page.locator("#diagnosis-answer li")
+    assert answer.get_attribute("class") == "diag-faulty"
+    assert (
+        answer.inner_text() == (diagnosis.path.parent / "diagnosis.txt").read_text().split("\n")[0]
+    )
+    # the fit of the most probable hypothesis: every trace drawn, a y value of each on screen
+    names = diagnosis.page.evaluate(
+        "document.getElementById('fig-estimate').data.map(t => [t.name, t.y.length])"
+    )
+    assert {"i measured (bin mean)", "i model", "i residual"} <= {n for n, _ in names}
+    assert all(k > 0 for _, k in names)

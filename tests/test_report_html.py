@@ -14,28 +14,12 @@ import re
 import numpy as np
 import pytest
 from markupsafe import escape
-from report_pages import decode, embedded
+from report_pages import EVIL, decode, embedded, short_toml
 from typer.testing import CliRunner
 
 from counterfault.cli import app
 from counterfault.report import series
 from counterfault.report.html import CSP, SIZE_BUDGET, write_report
-
-EVIL = "<script>window.pwned = 1</script> & <b>bold</b>"
-
-
-def short_toml(seconds: float = 4.0, description: str | None = None) -> str:
-    """The built-in overheating scenario cut to ``seconds`` (load step at half time)."""
-    from counterfault.io.builtin import builtin_path
-
-    text = builtin_path("overheating").read_text()
-    text = re.sub(r"(?m)^duration = .*$", f"duration = {seconds}", text)
-    text = re.sub(r"(?m)^time = 600.0.*$", f"time = {seconds / 2}", text)
-    if description is not None:
-        esc = description.replace("\\", "\\\\").replace('"', '\\"')
-        text = re.sub(r"(?m)^description = .*$", f'description = "{esc}"', text)
-    return text
-
 
 # ------------------------------------------------------------------------------ the pyramid
 
@@ -322,3 +306,135 @@ def test_figure_text_is_escaped_for_plotly_markup(short_explanation, tmp_path):
     names = [t["style"]["name"] for t in data["figures"][0]["traces"]]
     assert "&lt;b&gt;x&lt;/b&gt;" in names and "<b>x</b>" not in names
     assert data["tables"]["worlds-table"]["rows"][2][0] == "<b>x</b>"  # autoescaped in HTML
+
+
+# ------------------------------------------------------------------------------ diagnose
+
+
+@pytest.fixture(scope="module")
+def diagnosis_out(tmp_path_factory):
+    from report_pages import diagnose_cli
+
+    return diagnose_cli(tmp_path_factory.getbasetemp() / "diagnose")
+
+
+def _row(html: str, table_id: str) -> list[list[str]]:
+    """The body cells of one table of the page, unescaped (read from the HTML itself)."""
+    from html import unescape
+
+    m = re.search(rf'<table id="{table_id}".*?<tbody>(.*?)</tbody>', html, re.S)
+    assert m is not None, table_id
+    return [
+        [unescape(c) for c in re.findall(r"<td[^>]*>(.*?)</td>", tr, re.S)]
+        for tr in re.findall(r"<tr[^>]*>(.*?)</tr>", m.group(1), re.S)
+    ]
+
+
+def test_diagnose_writes_a_report_of_the_answer_hypotheses_isolability_and_fit(diagnosis_out):
+    """The sections in the order a reader asks, every number the Python formatter's (here
+    :func:`fmt_number` on diagnosis.json, not the page's own formatter), the scenario's text
+    escaped, and the figures' data the diagnosis' values."""
+    from counterfault.display.text import fmt_number
+
+    page = diagnosis_out / "report.html"
+    html = page.read_text(encoding="utf-8")
+    j = json.loads((diagnosis_out / "diagnosis.json").read_text())
+    data = embedded(page)
+    assert data["kind"] == "diagnosis" and j["map"] == ["FMF1"] and j["explained"]
+    assert re.findall(r'<section id="([^"]+)"', html) == [
+        "case",
+        "answer",
+        "hypotheses",
+        "marginals",
+        "credible",
+        "isolability",
+        "notes",
+        "estimate",
+        "estimate-figure",
+    ]
+    # the case: the protocol, the log, the command and commit; the text shown, never run
+    facts = dict(re.findall(r"<tr><th>(.*?)</th><td>(.*?)</td></tr>", html, re.S))
+    assert facts["log"].endswith("log.parquet") and facts["plant"].startswith("dc_motor")
+    assert facts["command"] and facts["commit"]  # the command: this process's (pytest here)
+    assert "&lt;script&gt;window.pwned = 1&lt;/script&gt; &amp; &lt;b&gt;bold&lt;/b&gt;" in html
+    assert "<script>window.pwned" not in html and "<b>bold</b>" not in html
+    # the answer: the verdict sentence of diagnosis.txt, coloured as a fault found
+    verdict = (diagnosis_out / "diagnosis.txt").read_text().splitlines()[0]
+    assert f'<li class="diag-faulty" data-fault="FMF1" data-symptom="">{escape(verdict)}' in html
+    det = j["detection"]
+    assert facts["detection statistic"] == fmt_number(det["statistic"])
+    assert facts["threshold"] == fmt_number(det["threshold"])
+    assert facts["design false-alarm rate"] == "1%" and facts["detected"] == "yes"
+    assert facts["explained"] == "yes, by FMF1"
+    # the hypotheses, most probable first
+    rows = _row(html, "diagnosis-hypotheses")
+    assert len(rows) == len(j["hypotheses"]) == 7
+    for r, h in zip(rows, j["hypotheses"], strict=True):
+        assert r[0] == ("+".join(h["faults"]) or "healthy")
+        assert r[1:3] == [fmt_number(h["posterior"]), fmt_number(h["log_evidence"])]
+        for f, s in h["sizes"].items():
+            assert f"{f} {fmt_number(s['size'])} +- {fmt_number(s['sd'])}" in r[3]
+        assert r[4] == (", ".join(f"{f} whole log" for f in h["faults"]) or "-")
+        assert r[5] == "yes" if h["adequate"] else r[5].startswith("NO")
+    assert rows[0][0] == "FMF1" and rows[0][5] == "yes"
+    # the probability of each fault: table and bars
+    marg = j["marginals"]
+    assert _row(html, "diagnosis-marginals") == [[f, fmt_number(p)] for f, p in marg.items()]
+    fig = next(f for f in data["figures"] if f["id"] == "fig-marginals")
+    assert fig["data"][0]["x"] == list(marg) and fig["data"][0]["y"] == list(marg.values())
+    # the credible set, the isolability notes and matrix
+    assert [r[0] for r in _row(html, "diagnosis-credible")] == [
+        "+".join(h) or "healthy" for h in j["credible_set"]
+    ]
+    items = re.search(r'<ul id="diagnosis-isolability">(.*?)</ul>', html, re.S).group(1)
+    for n in j["isolability"]["notes"]:
+        assert f"<li>{escape(n)}</li>" in items
+    matrix = _row(html, "diagnosis-isolability-matrix")
+    faults = list(j["isolability"]["matrix"])
+    for r, fi in zip(matrix, faults, strict=True):
+        want = [
+            "-" if fi == fj else ("yes" if j["isolability"]["matrix"][fi][fj] else "no")
+            for fj in faults
+        ]
+        assert r == [fi, *want]
+    # the most probable hypothesis' fit: measured channels, model and residuals
+    assert "Fit of the most probable hypothesis, FMF1" in html
+    est = next(f for f in data["figures"] if f["id"] == "fig-estimate")
+    names = [t["name"] for t in est["traces"]]
+    assert {"i measured (bin mean)", "i model", "i residual", "T_w estimate"} <= set(names)
+
+
+def test_diagnose_no_html_and_an_unwritable_report(tmp_path):
+    scen = tmp_path / "short.toml"
+    scen.write_text(short_toml(40.0))
+    from dataclasses import replace
+
+    from counterfault.io.scenario import load_scenario
+    from counterfault.sim.engine import simulate
+
+    case = load_scenario(str(scen)).case()
+    res = simulate(
+        case.plant,
+        [case.factual],
+        controller=case.controller,
+        exogenous=case.exogenous,
+        options=replace(case.options, record_rate=1000.0),
+        sensors=case.sensors,
+        seeds=(case.seed,),
+        nominal=case.nominal,
+    )
+    log = tmp_path / "log.parquet"
+    res.frame(0).to_parquet(log)
+    args = ["diagnose", str(scen), str(log), "--max-faults", "0", "--calibration-logs", "3"]
+    out = tmp_path / "d"
+    blocked = out / "report.html"
+    blocked.mkdir(parents=True)  # a folder where the file should go (root ignores chmod)
+    r = CliRunner().invoke(app, [*args, "--out", str(out)])
+    assert r.exit_code == 2, r.output
+    assert f"error: {blocked}: Is a directory" in " ".join(r.output.split())
+    assert "Traceback" not in r.output
+    assert (out / "diagnosis.json").exists() and (out / "diagnosis.txt").exists()
+    r = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "e"), "--no-html"])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "e" / "diagnosis.json").exists()
+    assert not (tmp_path / "e" / "report.html").exists()

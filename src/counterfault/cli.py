@@ -133,12 +133,12 @@ HtmlOpt = Annotated[
 ]
 
 
-def _html_report(result: Any, path: Path, sc: Any, quiet: bool = False) -> None:
+def _html_report(result: Any, path: Path, sc: Any, quiet: bool = False, **kw: Any) -> None:
     """Write report.html, the last output: a failure is ``error: PATH: ...`` with exit code 2
     (through :func:`_user_errors`), the other outputs stay written."""
     from counterfault.report.html import write_report
 
-    write_report(result, path, case=sc.case(), description=sc.description)
+    write_report(result, path, case=sc.case(), description=sc.description, **kw)
     if not quiet:
         out.print(f"  wrote {path}")
 
@@ -772,8 +772,10 @@ def diagnose(
         bool, typer.Option("--json", help="print one JSON object on stdout")
     ] = False,
     out_dir: Annotated[
-        Path | None, typer.Option("--out", help="write diagnosis.json and diagnosis.txt here")
+        Path | None,
+        typer.Option("--out", help="write diagnosis.json, diagnosis.txt and report.html here"),
     ] = None,
+    html: HtmlOpt = True,
 ) -> None:
     """Diagnose a log: is anything wrong (a calibrated detection test), which of the plant's
     faults (a posterior over fault sets up to --max-faults), and what the sensors cannot tell
@@ -812,6 +814,9 @@ def diagnose(
             out.print(line, highlight=False, markup=False)
         if out_dir is not None:
             out.print(f"  wrote {out_dir / 'diagnosis.json'}, {out_dir / 'diagnosis.txt'}")
+    if out_dir is not None and html:
+        d = out_dir
+        _write_reports([lambda: _html_report(result, d / "report.html", sc, as_json, log=log)])
 
 
 @app.command()

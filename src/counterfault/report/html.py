@@ -113,13 +113,15 @@ def write_report(
     description: str | None = None,
     command: str | None = None,
     commit: str | None = None,
+    log: str | Path | None = None,
 ) -> Path:
     """Write the report of ``result`` to ``path`` (one HTML file) and return the path.
 
     ``case`` (a :class:`~counterfault.responsibility.case.Case`) describes the plant and the
     factual faults where the result does not carry them (an attribution, a study);
     ``description`` is the scenario's text, ``command`` the command line that made the result
-    (default: this process's) and ``commit`` the code's commit (default: :func:`git_commit`).
+    (default: this process's), ``commit`` the code's commit (default: :func:`git_commit`) and
+    ``log`` the measured log the result was made from (shown in the case; a diagnosis).
     An ``OSError`` names the path when the file cannot be written.
     """
     path = Path(path)
@@ -127,6 +129,7 @@ def write_report(
         command=command if command is not None else command_line(),
         commit=commit if commit is not None else git_commit(),
         description=description,
+        log=None if log is None else str(log),
     )
     _build(page, result, case)
     text = page.render()
@@ -139,8 +142,11 @@ def write_report(
 
 
 class _Page:
-    def __init__(self, command: str, commit: str | None, description: str | None) -> None:
+    def __init__(
+        self, command: str, commit: str | None, description: str | None, log: str | None = None
+    ) -> None:
         self.command = command
+        self.log = log
         self.commit = commit
         self.description = description
         self.title = ""
@@ -309,10 +315,12 @@ def _build(page: _Page, result: Any, case: Any) -> None:
         _attribution_page(page, result, case)
     elif _is_study(result):
         _study_page(page, result, case)
+    elif _is_diagnosis(result):
+        _diagnosis_page(page, result, case)
     else:
         raise TypeError(
             f"write_report: no report for a {type(result).__name__}; it takes an Explanation,"
-            " a LogExplanation, an Estimate, an Attribution or a StudyResult"
+            " a LogExplanation, an Estimate, an Attribution, a StudyResult or a Diagnosis"
         )
 
 
@@ -322,6 +330,14 @@ def _is_study(result: Any) -> bool:
     from counterfault.experiments.robustness.results import StudyResult
 
     return isinstance(result, StudyResult)
+
+
+def _is_diagnosis(result: Any) -> bool:
+    """A :class:`counterfault.diagnosis.diagnose.Diagnosis`, told by its class's name and
+    module: importing it here would make report/ and diagnosis/ import each other
+    (diagnosis.mixed writes JSON with report.tables)."""
+    cls = type(result)
+    return cls.__name__ == "Diagnosis" and cls.__module__ == "counterfault.diagnosis.diagnose"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -349,6 +365,8 @@ def _case_section(
         rows.append(("run", f"{duration:g} s" + (f" at dt = {dt:g} s" if dt else "")))
     if seed is not None:
         rows.append(("noise seed", str(seed)))
+    if page.log is not None:
+        rows.append(("log", page.log))
     rows += list(extra)
     rows.append(("commit", page.commit or "unknown (not run from a git checkout)"))
     rows.append(("command", page.command))
@@ -727,10 +745,15 @@ def _estimate_page(page: _Page, est: Any, case: Any) -> None:
     _estimate_sections(page, est)
 
 
-def _estimate_sections(page: _Page, est: Any) -> None:
+def _estimate_sections(
+    page: _Page,
+    est: Any,
+    title: str = "Estimate from the log",
+    figure_title: str = "Estimate: hidden temperatures, fit and residuals",
+) -> None:
     from counterfault.report.abduction import _g
 
-    blocks = page.section("estimate", "Estimate from the log")
+    blocks = page.section("estimate", title)
     fit = ", ".join(f"{k} {v:.3g}" for k, v in est.fit.items())
     blocks.append(
         {
@@ -889,7 +912,7 @@ def _estimate_sections(page: _Page, est: Any) -> None:
             )
     fig = {"id": "fig-estimate", "kind": "series", "traces": traces, "layout": layout}
     page.figure(
-        page.section("estimate-figure", "Estimate: hidden temperatures, fit and residuals"),
+        page.section("estimate-figure", figure_title),
         fig,
         190 * len(rows_spec) + 80,
         "Bin means of the measured channels against the fitted model, their residuals, and the"
@@ -1266,3 +1289,124 @@ def _calibration_figure(res: Any) -> dict[str, Any] | None:
         "yaxis": {"title": {"text": "share where the verdict truly holds"}, "range": [0, 1]},
     }
     return {"id": "fig-calibration", "kind": "plain", "data": data, "layout": layout}
+
+
+# ---------------------------------------------------------------------------------------------
+# diagnose
+
+
+def _diagnosis_page(page: _Page, d: Any, case: Any) -> None:
+    from counterfault.report import diagnosis as rd
+
+    page.kind = "diagnosis"
+    page.title = f"{d.scenario}: diagnosis of {d.plant} from a log"
+    page.subtitle = (
+        f"{len(d.hypotheses)} hypotheses (fault sets up to {d.priors.get('max_faults')}),"
+        f" the {d.method} estimator, {d.seconds:.1f} s"
+    )
+    page.result = d.to_dict()
+    extra = [
+        ("candidate faults", ", ".join(d.priors.get("candidates", [])) or "-"),
+        ("prior probability of each fault", f"{d.priors.get('fault_prior_probability'):g}"),
+        ("estimator", d.method),
+    ]
+    if case is None:
+        _case_section(page, d.scenario, extra=extra)
+    else:  # the protocol only: its factual faults are not the diagnosis' candidates
+        o = case.options
+        _case_section(page, d.scenario, case.plant, None, o.duration, o.dt, extra=extra)
+    blocks = page.section("answer", "The answer")
+    blocks.append(
+        {
+            "kind": "verdicts",
+            "id": "diagnosis-answer",
+            "items": [
+                {
+                    "cls": "diag-" + rd.answer_class(d),
+                    "fault": "+".join(d.map) if d.map else "",
+                    "symptom": "",
+                    "text": d.verdict(),
+                }
+            ],
+        }
+    )
+    blocks.append({"kind": "kv", "id": "diagnosis-detection", "rows": rd.detection_rows(d)})
+    blocks = page.section("hypotheses", "Hypotheses")
+    head, rows = rd.hypotheses_table(d)
+    page.table(
+        blocks,
+        "diagnosis-hypotheses",
+        head,
+        rows,
+        [h.label for h in d.hypotheses],
+        "most probable first; sizes in the fault's unit (SI); log evidence: BIC, see"
+        " docs/diagnosis.md",
+    )
+    blocks = page.section("marginals", "Probability of each fault")
+    page.table(blocks, "diagnosis-marginals", ["fault", "P(active | log)"], rd.marginal_rows(d))
+    if d.marginals:
+        page.figure(
+            blocks,
+            _marginals_figure(d),
+            300,
+            "P(fault active | log): the posterior mass of the hypotheses that hold the fault.",
+        )
+    blocks = page.section("credible", "Credible set")
+    page.table(
+        blocks,
+        "diagnosis-credible",
+        ["hypothesis", "posterior", "cumulative"],
+        rd.credible_rows(d),
+        caption="the fewest hypotheses that hold 95 % of the posterior",
+    )
+    blocks = page.section("isolability", "What the sensors cannot tell apart")
+    blocks.append(
+        {"kind": "lines", "id": "diagnosis-isolability", "items": rd.isolability_lines(d)}
+    )
+    head, rows = rd.isolability_table(d)
+    if rows:
+        page.table(
+            blocks,
+            "diagnosis-isolability-matrix",
+            head,
+            rows,
+            caption=d.isolability.get("convention") or None,
+        )
+    if d.notes:
+        blocks = page.section("notes", "Notes")
+        blocks.append({"kind": "lines", "id": "diagnosis-notes", "items": list(d.notes)})
+    top = d.hypotheses[0] if d.hypotheses else None
+    est = d.estimates.get(top.label) if top is not None else None
+    if est is None:
+        return
+    if d.explained:
+        what = f"the most probable hypothesis, {top.label}"
+    else:
+        what = f"the most probable hypothesis, {top.label}, which does NOT explain the log"
+    _estimate_sections(
+        page,
+        est,
+        title=f"Fit of {what}",
+        figure_title=f"Measured channels against the fit of {top.label}",
+    )
+
+
+def _marginals_figure(d: Any) -> dict[str, Any]:
+    faults = list(d.marginals)
+    shown = set(d.map or ())
+    data = [
+        {
+            "type": "bar",
+            "name": "P(active | log)",
+            "x": faults,
+            "y": [float(d.marginals[f]) for f in faults],
+            "marker": {"color": ["#c62828" if f in shown else "#6fa8dc" for f in faults]},
+            "hovertemplate": "%{x}: %{y:.3g}<extra></extra>",
+        }
+    ]
+    layout = {
+        "margin": {"l": 60, "r": 20, "t": 20, "b": 40},
+        "showlegend": False,
+        "yaxis": {"title": {"text": "P(active | log)"}, "range": [0, 1.05]},
+    }
+    return {"id": "fig-marginals", "kind": "plain", "data": data, "layout": layout}
