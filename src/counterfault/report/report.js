@@ -39,9 +39,14 @@
     return out;
   }
 
+  // the codes are little-endian int16: a typed-array view of them where the machine is
+  // little-endian too (every usual one), else a copy read byte-order-safe
+  var LITTLE = new Uint8Array(new Uint16Array([1]).buffer)[0] === 1;
+
   function inflate(b64) {
     var stream = new Blob([bytes(b64)]).stream().pipeThrough(new DecompressionStream("deflate"));
     return new Response(stream).arrayBuffer().then(function (buf) {
+      if (LITTLE) return new Int16Array(buf);  // a view, no copy
       var view = new DataView(buf);
       var n = buf.byteLength / 2;
       var out = new Int16Array(n);
@@ -50,19 +55,30 @@
     });
   }
 
+  // the segments of one trace; a segment's values are undone from its deltas when first
+  // drawn (at the start only the level that shows the whole run is)
+  var raw = new WeakMap();  // segment -> its codes, kept out of the state that tests read
+
   function decode(enc) {
     return inflate(enc.data).then(function (codes) {
       return enc.segments.map(function (seg) {
-        var y = new Array(seg.n);
-        var acc = 0;
-        for (var j = 0; j < seg.n; j++) {
-          var d = codes[seg.offset + j];
-          acc = j === 0 ? d : ((acc + d) << 16) >> 16;
-          y[j] = acc === enc.missing ? null : enc.lo + (acc + 32767) * enc.scale;
-        }
-        return { kind: seg.kind, bin: seg.bin, x0: seg.x0, dx: seg.dx, n: seg.n, y: y };
+        var s = { kind: seg.kind, bin: seg.bin, x0: seg.x0, dx: seg.dx, n: seg.n, y: null };
+        raw.set(s, { codes: codes, offset: seg.offset, enc: enc });
+        return s;
       });
     });
+  }
+
+  function values(s) {
+    if (s.y !== null) return s.y;
+    var r = raw.get(s), enc = r.enc, codes = r.codes, y = new Array(s.n), acc = 0;
+    for (var j = 0; j < s.n; j++) {
+      var d = codes[r.offset + j];
+      acc = j === 0 ? d : ((acc + d) << 16) >> 16;
+      y[j] = acc === enc.missing ? null : enc.lo + (acc + 32767) * enc.scale;
+    }
+    s.y = y;
+    return y;
   }
 
   function extent(segs) {
@@ -92,7 +108,7 @@
     }
     var s = best.seg, x = new Array(best.i1 - best.i0);
     for (var j = best.i0; j < best.i1; j++) x[j - best.i0] = s.x0 + j * s.dx;
-    return { x: x, y: s.y.slice(best.i0, best.i1), bin: s.bin, kind: s.kind };
+    return { x: x, y: values(s).slice(best.i0, best.i1), bin: s.bin, kind: s.kind };
   }
 
   function show(fig, gd, range, first) {
