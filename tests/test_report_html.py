@@ -125,7 +125,7 @@ def test_the_page_inlines_the_vendored_plotly_js_its_record_names(short_explanat
     beside it, and the page inlines exactly it, once (tools/vendor_plotly.py refreshes)."""
     import hashlib
 
-    from counterfault.report.html import PLOTLY_JS, plotly_js_bundle
+    from counterfault.report.html import COMPILE_HINT, PLOTLY_JS, plotly_js_bundle
 
     rec = json.loads((PLOTLY_JS.parent / "plotly-js.json").read_text())
     raw = PLOTLY_JS.read_bytes()
@@ -136,6 +136,8 @@ def test_the_page_inlines_the_vendored_plotly_js_its_record_names(short_explanat
     sc, ex = short_explanation
     html = write_report(ex, tmp_path / "r.html", case=sc.case()).read_text()
     assert html.count(plotly_js_bundle()) == 1
+    # V8's compile hint opens the script: every function compiled as it loads (docs/report.md)
+    assert f"<script>{COMPILE_HINT}{plotly_js_bundle()[:40]}" in html
 
 
 def test_the_worlds_table_holds_the_cells_of_table_md(short_explanation, tmp_path):

@@ -235,10 +235,15 @@ class _Page:
             kind=self.kind,
             sections=self.sections,
             data_json=Markup(_script_json(data)),
-            plotly_js=Markup(plotly_js),
+            plotly_js=Markup(COMPILE_HINT + plotly_js),
             report_js=Markup(report_js),
         )
 
+
+#: V8's explicit compile hint (Chrome 136 or later; a comment elsewhere): compile every function
+#: of the script as it loads, instead of pre-parsing it and parsing each function again when it
+#: is first called; measured 15-25 % less renderer CPU until ready (docs/report.md)
+COMPILE_HINT = "//# allFunctionsCalledOnLoad\n"
 
 #: the plotly.js build the page inlines: npm's plotly.js-basic-dist-min (MIT), vendored with its
 #: licence and its record (version, sha256) beside it; ``tools/vendor_plotly.py`` refreshes it
