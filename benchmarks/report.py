@@ -13,9 +13,10 @@ no cache of an earlier open, as on a double-click) and where it goes: until repo
 CPU time the page's renderer process spent until ready (Chrome DevTools'
 ``Performance.getMetrics`` ``ProcessTime``; its main thread's ``ThreadTime``), which a loaded
 machine does not inflate the way it does wall time. The load average is printed too.
-``--plotly-js FILE`` swaps the inlined plotly.js (the vendored basic bundle) for another build
-of it; ``--plotly-js full`` for the full bundle of the plotly wheel (``pip install plotly``),
-the one the report inlined before, to compare.
+``--plotly-js FILE`` swaps the inlined plotly.js (the vendored basic bundle and the compile hint
+before it) for another build of it, without the hint; ``--plotly-js full`` for the full bundle
+of the plotly wheel (``pip install plotly``), as the report inlined it before; ``--plotly-js
+src/counterfault/report/vendor/plotly-basic.min.js`` measures the hint alone.
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ def main() -> None:
     from playwright.sync_api import sync_playwright
 
     from counterfault.io.scenario import load_scenario
-    from counterfault.report.html import plotly_js_bundle, write_report
+    from counterfault.report.html import COMPILE_HINT, plotly_js_bundle, write_report
     from counterfault.responsibility.analysis import explain
 
     if a.report is not None:
@@ -77,7 +78,7 @@ def main() -> None:
         else:
             other = Path(a.plotly_js).read_text(encoding="utf-8")
         text = path.read_text(encoding="utf-8")
-        ours = plotly_js_bundle()
+        ours = COMPILE_HINT + plotly_js_bundle()
         assert text.count(ours) == 1, "the report does not inline the vendored plotly.js"
         path = Path(tempfile.mkdtemp()) / "swapped.html"
         path.write_text(text.replace(ours, other), encoding="utf-8")
