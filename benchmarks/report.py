@@ -41,6 +41,26 @@ ARGS = [
 ]
 
 
+#: draw each figure again into a new element, as drawn and with 2 points per trace [ms]
+REDRAW = """async () => {
+  const out = [];
+  for (const fig of window.cfReport.data.figures) {
+    const gd = document.getElementById(fig.id), times = [];
+    for (const few of [false, true]) {
+      const data = gd.data.map(t => Object.assign({}, t, few ? {x: [0, 1], y: [0, 1]} : {}));
+      const el = document.createElement("div");
+      el.style.height = gd.style.height;
+      document.body.appendChild(el);
+      const t0 = performance.now();
+      await Plotly.newPlot(el, data, JSON.parse(JSON.stringify(gd.layout)), {});
+      times.push(performance.now() - t0);
+    }
+    out.push([fig.id, times[0], times[1]]);
+  }
+  return out;
+}"""
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--opens", type=int, default=5)
@@ -50,6 +70,12 @@ def main() -> None:
         "--plotly-js", help="measure with this plotly.js build inlined (a file, or 'full')"
     )
     ap.add_argument("--fresh", action="store_true", help="a new browser for each open")
+    ap.add_argument(
+        "--redraw",
+        action="store_true",
+        help="after the first open: time plotly.js drawing each figure again (warm), and with"
+        " 2 points per trace (what drawing costs beyond compiling plotly.js)",
+    )
     ap.add_argument("--screenshot", type=Path, help="save a screenshot of the first open")
     a = ap.parse_args()
 
@@ -119,6 +145,9 @@ def main() -> None:
             drawn.append((tm["drawn"] - tm["script"]) / 1e3)
             if k == 0 and a.screenshot is not None:
                 page.screenshot(path=str(a.screenshot), full_page=True)
+            if k == 0 and a.redraw:
+                for fid, full, two in page.evaluate(REDRAW):
+                    print(f"redraw {fid}: {full:.0f} ms as drawn, {two:.0f} ms with 2 points")
             page.close()
         b.close()
 

@@ -406,15 +406,21 @@ def test_diagnose_writes_a_report_of_the_answer_hypotheses_isolability_and_fit(d
     assert {"i measured (bin mean)", "i model", "i residual", "T_w estimate"} <= set(names)
 
 
-def test_diagnose_no_html_and_an_unwritable_report(tmp_path):
-    scen = tmp_path / "short.toml"
-    scen.write_text(short_toml(40.0))
+def test_a_log_not_explained_is_red_and_no_html_and_an_unwritable_report(tmp_path):
+    """A log from outside the plant's model (the load stepped 5 s later than the protocol
+    declares, as in test_diagnose.py): the answer is red and the fit shown is titled as no
+    explanation; then --no-html, and a report that cannot be written (exit 2 after the other
+    outputs)."""
     from dataclasses import replace
 
     from counterfault.io.scenario import load_scenario
     from counterfault.sim.engine import simulate
 
-    case = load_scenario(str(scen)).case()
+    scen = tmp_path / "short.toml"
+    scen.write_text(short_toml(40.0))
+    late = tmp_path / "late.toml"
+    late.write_text(short_toml(40.0).replace("time = 20.0", "time = 25.0", 1))
+    case = load_scenario(str(late)).case()
     res = simulate(
         case.plant,
         [case.factual],
@@ -428,6 +434,16 @@ def test_diagnose_no_html_and_an_unwritable_report(tmp_path):
     log = tmp_path / "log.parquet"
     res.frame(0).to_parquet(log)
     args = ["diagnose", str(scen), str(log), "--max-faults", "0", "--calibration-logs", "3"]
+    r = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "n")])
+    assert r.exit_code == 0, r.output
+    j = json.loads((tmp_path / "n" / "diagnosis.json").read_text())
+    assert j["explained"] is False and j["map"] is None
+    html = (tmp_path / "n" / "report.html").read_text(encoding="utf-8")
+    verdict = (tmp_path / "n" / "diagnosis.txt").read_text().splitlines()[0]
+    assert verdict.startswith("not explained by the plant's faults")
+    assert f'<li class="diag-novel" data-fault="" data-symptom="">{escape(verdict)}' in html
+    assert "<td>no: not explained by the plant&#39;s faults</td>" in html
+    assert "Fit of the most probable hypothesis, healthy, which does NOT explain the log" in html
     out = tmp_path / "d"
     blocked = out / "report.html"
     blocked.mkdir(parents=True)  # a folder where the file should go (root ignores chmod)
