@@ -377,7 +377,10 @@ def test_diagnose_writes_a_report_of_the_answer_hypotheses_isolability_and_fit(d
         for f, s in h["sizes"].items():
             assert f"{f} {fmt_number(s['size'])} +- {fmt_number(s['sd'])}" in r[3]
         assert r[4] == (", ".join(f"{f} whole log" for f in h["faults"]) or "-")
-        assert r[5] == "yes" if h["adequate"] else r[5].startswith("NO")
+        if h["adequate"]:
+            assert r[5] == "yes"
+        else:
+            assert r[5] == f"NO (worst {fmt_number(h['worst_residual'])})"
     assert rows[0][0] == "FMF1" and rows[0][5] == "yes"
     # the probability of each fault: table and bars
     marg = j["marginals"]

@@ -63,6 +63,17 @@ HYPOTHESES_HEAD = [
 ]
 
 
+def _adequate(h: Any) -> str:
+    """``yes``, or ``NO`` with the fit's worst normalised RMS residual."""
+    from counterfault.display.text import fmt_number
+
+    if h.adequate:
+        return "yes"
+    if not math.isfinite(h.worst_residual):
+        return "NO"
+    return f"NO (worst {fmt_number(h.worst_residual)})"
+
+
 def hypotheses_table(d: Any) -> tuple[list[str], list[list[str]]]:
     """The hypotheses, most probable first: (head, rows)."""
     from counterfault.display.text import fmt_number
@@ -80,11 +91,7 @@ def hypotheses_table(d: Any) -> tuple[list[str], list[list[str]]]:
                 fmt_number(h.log_evidence),
                 ", ".join(f"{f} {_pm(m, s)}" for f, (m, s) in h.sizes.items()) or "-",
                 ", ".join(onsets) or "-",
-                "yes"
-                if h.adequate
-                else f"NO (worst {fmt_number(h.worst_residual)})"
-                if math.isfinite(h.worst_residual)
-                else "NO",
+                _adequate(h),
                 ", ".join(f"{f} {h.determined_by[f]}" for f in h.faults if f in h.determined_by)
                 or "-",
             ]

@@ -242,7 +242,8 @@ class _Page:
 
 #: V8's explicit compile hint (Chrome 136 or later; a comment elsewhere): compile every function
 #: of the script as it loads, instead of pre-parsing it and parsing each function again when it
-#: is first called; measured 15-25 % less renderer CPU until ready (docs/report.md)
+#: is first called; about 0.1 s less renderer CPU until ready (of 0.7 s) and a shorter wait
+#: for a core on a loaded machine (docs/report.md)
 COMPILE_HINT = "//# allFunctionsCalledOnLoad\n"
 
 #: the plotly.js build the page inlines: npm's plotly.js-basic-dist-min (MIT), vendored with its
