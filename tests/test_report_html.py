@@ -407,6 +407,13 @@ def test_diagnose_writes_a_report_of_the_answer_hypotheses_isolability_and_fit(d
     est = next(f for f in data["figures"] if f["id"] == "fig-estimate")
     names = [t["name"] for t in est["traces"]]
     assert {"i measured (bin mean)", "i model", "i residual", "T_w estimate"} <= set(names)
+    # 100 bins: the bin means and residuals as markers (a thin line beyond MARKER_LIMIT bins)
+    from counterfault.report.html import MARKER_LIMIT, _bin_style
+
+    style = {t["name"]: t["style"] for t in est["traces"]}
+    assert style["i measured (bin mean)"]["mode"] == style["i residual"]["mode"] == "markers"
+    assert _bin_style("#888", MARKER_LIMIT)["mode"] == "markers"
+    assert _bin_style("#888", MARKER_LIMIT + 1)["mode"] == "lines"
 
 
 def test_a_log_not_explained_is_red_and_no_html_and_an_unwritable_report(tmp_path):

@@ -842,6 +842,7 @@ def _estimate_sections(
     if band:
         rows_spec.append(("temperature [degC]", band))
     units = {"u": "V", "i": "A", "T_h": "K"}
+
     for c, (m, model) in est.series.items():
         unit = units.get(c, "")
         rows_spec.append(
@@ -851,7 +852,7 @@ def _estimate_sections(
                     (
                         f"{c} measured (bin mean)",
                         np.asarray(m, float),
-                        {"mode": "markers", "marker": {"size": 3, "color": "#888"}},
+                        _bin_style("#888", len(m)),
                     ),
                     (f"{c} model", np.asarray(model, float), {"line": {"color": "#1f77b4"}}),
                 ],
@@ -866,7 +867,7 @@ def _estimate_sections(
                     (
                         f"{c} residual",
                         np.asarray(m, float) - np.asarray(model, float),
-                        {"mode": "markers", "marker": {"size": 3, "color": "#1f77b4"}},
+                        _bin_style("#1f77b4", len(m)),
                     )
                 ],
             )
@@ -924,6 +925,19 @@ def _estimate_sections(
         "Bin means of the measured channels against the fitted model, their residuals, and the"
         " hidden temperatures with their 95 % band.",
     )
+
+
+#: the most bins an estimate figure draws as markers (the measured bin means, the residuals);
+#: more are drawn as a thin line: each SVG marker is an element, and the 1200 s overheating
+#: log's 6 x 1200 markers took 0.7 s of the diagnosis report's 1.4 s of renderer CPU
+MARKER_LIMIT = 400
+
+
+def _bin_style(colour: str, n: int) -> dict[str, Any]:
+    """The trace style of ``n`` bin values: markers, or a thin line beyond :data:`MARKER_LIMIT`."""
+    if n <= MARKER_LIMIT:
+        return {"mode": "markers", "marker": {"size": 3, "color": colour}}
+    return {"mode": "lines", "line": {"width": 1, "color": colour}}
 
 
 def _rgba(hex_colour: str, alpha: float) -> str:
