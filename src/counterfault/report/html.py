@@ -1,24 +1,27 @@
 """One self-contained HTML report per analysis: ``write_report(result, path)``.
 
-One file that opens by double-click, offline, and can be mailed: plotly.js (from the plotly
-wheel) inlined once, every datum embedded as JSON in ``<script type="application/json"
-id="cf-data">`` (the one source of the tables, the figures and the tests), a
-Content-Security-Policy that forbids every load from outside, and the trajectories as min/max
-pyramids (:mod:`counterfault.report.series`) that the page (``report.js``) decodes and
-re-slices to the zoom.  ``body[data-ready]`` becomes ``1`` once every figure is drawn
-(``error`` on a failure).  The page holds, in the order a reader asks: the case (plant,
-scenario, faults with onsets and sizes, the commit and the command), the verdicts (coloured),
-the tables (the cells of ``table.md`` / ``attribution.md``, formatted by the same functions),
-then the figures: trajectories of the worlds on one shared time axis with thresholds, threshold
-crossings and fault onsets marked; the attribution bars and windows; the estimate's T_w band,
-measured channels and residuals; a study's success rate, per-run table and distributions.
+One file that opens by double-click, offline, and can be mailed: plotly.js (its basic partial
+bundle, vendored in ``report/vendor/``) inlined once, every datum embedded as JSON in ``<script
+type="application/json" id="cf-data">`` (the one source of the tables, the figures and the
+tests), a Content-Security-Policy that forbids every load from outside, and the trajectories as
+min/max pyramids (:mod:`counterfault.report.series`) that the page (``report.js``) decodes and
+re-slices to the zoom. ``body[data-ready]`` becomes ``1`` once every figure is drawn (``error``
+on a failure). The page holds, in the order a reader asks: the case (plant, scenario, faults
+with onsets and sizes, the commit and the command), the verdicts (coloured), the tables (the
+cells of ``table.md`` / ``attribution.md``, formatted by the same functions), then the figures:
+trajectories of the worlds on one shared time axis with thresholds, threshold crossings and
+fault onsets marked; the attribution bars and windows; the estimate's T_w band, measured
+channels and residuals; a study's success rate, per-run table and distributions; a diagnosis'
+answer, hypotheses, fault probabilities, credible set, isolability and its most probable
+hypothesis' fit.
 
 Results handled: :class:`~counterfault.responsibility.analysis.Explanation` (explain,
 reproduce), :class:`~counterfault.abduction.counterfactual.LogExplanation` (explain --log),
 :class:`~counterfault.abduction.estimate.Estimate` (abduce),
-:class:`~counterfault.attribution.analysis.Attribution` (attribute) and
-:class:`~counterfault.experiments.robustness.results.StudyResult` (robustness).  Jinja2 (with
-autoescape: a scenario's text is shown, never run) and plotly are imported here only.
+:class:`~counterfault.attribution.analysis.Attribution` (attribute),
+:class:`~counterfault.experiments.robustness.results.StudyResult` (robustness) and
+:class:`~counterfault.diagnosis.diagnose.Diagnosis` (diagnose).  Jinja2 (with
+autoescape: a scenario's text is shown, never run) is imported here only.
 """
 
 from __future__ import annotations
@@ -110,13 +113,15 @@ def write_report(
     description: str | None = None,
     command: str | None = None,
     commit: str | None = None,
+    log: str | Path | None = None,
 ) -> Path:
     """Write the report of ``result`` to ``path`` (one HTML file) and return the path.
 
     ``case`` (a :class:`~counterfault.responsibility.case.Case`) describes the plant and the
     factual faults where the result does not carry them (an attribution, a study);
     ``description`` is the scenario's text, ``command`` the command line that made the result
-    (default: this process's) and ``commit`` the code's commit (default: :func:`git_commit`).
+    (default: this process's), ``commit`` the code's commit (default: :func:`git_commit`) and
+    ``log`` the measured log the result was made from (shown in the case; a diagnosis).
     An ``OSError`` names the path when the file cannot be written.
     """
     path = Path(path)
@@ -124,6 +129,7 @@ def write_report(
         command=command if command is not None else command_line(),
         commit=commit if commit is not None else git_commit(),
         description=description,
+        log=None if log is None else str(log),
     )
     _build(page, result, case)
     text = page.render()
@@ -136,8 +142,11 @@ def write_report(
 
 
 class _Page:
-    def __init__(self, command: str, commit: str | None, description: str | None) -> None:
+    def __init__(
+        self, command: str, commit: str | None, description: str | None, log: str | None = None
+    ) -> None:
         self.command = command
+        self.log = log
         self.commit = commit
         self.description = description
         self.title = ""
@@ -193,7 +202,6 @@ class _Page:
 
         import jinja2
         from markupsafe import Markup
-        from plotly.offline import get_plotlyjs
 
         try:
             ver = version("counterfault")
@@ -214,7 +222,7 @@ class _Page:
             trim_blocks=True,
             lstrip_blocks=True,
         )
-        plotly_js = get_plotlyjs()
+        plotly_js = plotly_js_bundle()
         report_js = (_HERE / "report.js").read_text(encoding="utf-8")
         for name, js in (("plotly.js", plotly_js), ("report.js", report_js)):
             if "</script" in js.lower():  # pragma: no cover - would end the script element
@@ -227,9 +235,28 @@ class _Page:
             kind=self.kind,
             sections=self.sections,
             data_json=Markup(_script_json(data)),
-            plotly_js=Markup(plotly_js),
+            plotly_js=Markup(COMPILE_HINT + plotly_js),
             report_js=Markup(report_js),
         )
+
+
+#: V8's explicit compile hint (Chrome 136 or later; a comment elsewhere): compile every function
+#: of the script as it loads, instead of pre-parsing it and parsing each function again when it
+#: is first called; about 0.1 s less renderer CPU until ready (of 0.7 s) and a shorter wait
+#: for a core on a loaded machine (docs/report.md)
+COMPILE_HINT = "//# allFunctionsCalledOnLoad\n"
+
+#: the plotly.js build the page inlines: npm's plotly.js-basic-dist-min (MIT), vendored with its
+#: licence and its record (version, sha256) beside it; ``tools/vendor_plotly.py`` refreshes it
+PLOTLY_JS = _HERE / "vendor" / "plotly-basic.min.js"
+
+
+@lru_cache(maxsize=1)
+def plotly_js_bundle() -> str:
+    """The text of the vendored plotly.js (:data:`PLOTLY_JS`; the basic partial bundle:
+    scatter and bar, all a report draws, in a quarter of the full bundle's size and a third
+    of its opening time, docs/report.md)."""
+    return PLOTLY_JS.read_text(encoding="utf-8")
 
 
 def _plotly_text(obj: Any, key: str = "") -> Any:
@@ -294,10 +321,12 @@ def _build(page: _Page, result: Any, case: Any) -> None:
         _attribution_page(page, result, case)
     elif _is_study(result):
         _study_page(page, result, case)
+    elif _is_diagnosis(result):
+        _diagnosis_page(page, result, case)
     else:
         raise TypeError(
             f"write_report: no report for a {type(result).__name__}; it takes an Explanation,"
-            " a LogExplanation, an Estimate, an Attribution or a StudyResult"
+            " a LogExplanation, an Estimate, an Attribution, a StudyResult or a Diagnosis"
         )
 
 
@@ -307,6 +336,14 @@ def _is_study(result: Any) -> bool:
     from counterfault.experiments.robustness.results import StudyResult
 
     return isinstance(result, StudyResult)
+
+
+def _is_diagnosis(result: Any) -> bool:
+    """A :class:`counterfault.diagnosis.diagnose.Diagnosis`, told by its class's name and
+    module: importing it here would make report/ and diagnosis/ import each other
+    (diagnosis.mixed writes JSON with report.tables)."""
+    cls = type(result)
+    return cls.__name__ == "Diagnosis" and cls.__module__ == "counterfault.diagnosis.diagnose"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -334,6 +371,8 @@ def _case_section(
         rows.append(("run", f"{duration:g} s" + (f" at dt = {dt:g} s" if dt else "")))
     if seed is not None:
         rows.append(("noise seed", str(seed)))
+    if page.log is not None:
+        rows.append(("log", page.log))
     rows += list(extra)
     rows.append(("commit", page.commit or "unknown (not run from a git checkout)"))
     rows.append(("command", page.command))
@@ -712,10 +751,15 @@ def _estimate_page(page: _Page, est: Any, case: Any) -> None:
     _estimate_sections(page, est)
 
 
-def _estimate_sections(page: _Page, est: Any) -> None:
+def _estimate_sections(
+    page: _Page,
+    est: Any,
+    title: str = "Estimate from the log",
+    figure_title: str = "Estimate: hidden temperatures, fit and residuals",
+) -> None:
     from counterfault.report.abduction import _g
 
-    blocks = page.section("estimate", "Estimate from the log")
+    blocks = page.section("estimate", title)
     fit = ", ".join(f"{k} {v:.3g}" for k, v in est.fit.items())
     blocks.append(
         {
@@ -798,6 +842,7 @@ def _estimate_sections(page: _Page, est: Any) -> None:
     if band:
         rows_spec.append(("temperature [degC]", band))
     units = {"u": "V", "i": "A", "T_h": "K"}
+
     for c, (m, model) in est.series.items():
         unit = units.get(c, "")
         rows_spec.append(
@@ -807,7 +852,7 @@ def _estimate_sections(page: _Page, est: Any) -> None:
                     (
                         f"{c} measured (bin mean)",
                         np.asarray(m, float),
-                        {"mode": "markers", "marker": {"size": 3, "color": "#888"}},
+                        _bin_style("#888", len(m)),
                     ),
                     (f"{c} model", np.asarray(model, float), {"line": {"color": "#1f77b4"}}),
                 ],
@@ -822,7 +867,7 @@ def _estimate_sections(page: _Page, est: Any) -> None:
                     (
                         f"{c} residual",
                         np.asarray(m, float) - np.asarray(model, float),
-                        {"mode": "markers", "marker": {"size": 3, "color": "#1f77b4"}},
+                        _bin_style("#1f77b4", len(m)),
                     )
                 ],
             )
@@ -874,12 +919,25 @@ def _estimate_sections(page: _Page, est: Any) -> None:
             )
     fig = {"id": "fig-estimate", "kind": "series", "traces": traces, "layout": layout}
     page.figure(
-        page.section("estimate-figure", "Estimate: hidden temperatures, fit and residuals"),
+        page.section("estimate-figure", figure_title),
         fig,
         190 * len(rows_spec) + 80,
         "Bin means of the measured channels against the fitted model, their residuals, and the"
         " hidden temperatures with their 95 % band.",
     )
+
+
+#: the most bins an estimate figure draws as markers (the measured bin means, the residuals);
+#: more are drawn as a thin line: each SVG marker is an element, and the 1200 s overheating
+#: log's 6 x 1200 markers took 0.7 s of the diagnosis report's 1.4 s of renderer CPU
+MARKER_LIMIT = 400
+
+
+def _bin_style(colour: str, n: int) -> dict[str, Any]:
+    """The trace style of ``n`` bin values: markers, or a thin line beyond :data:`MARKER_LIMIT`."""
+    if n <= MARKER_LIMIT:
+        return {"mode": "markers", "marker": {"size": 3, "color": colour}}
+    return {"mode": "lines", "line": {"width": 1, "color": colour}}
 
 
 def _rgba(hex_colour: str, alpha: float) -> str:
@@ -1251,3 +1309,124 @@ def _calibration_figure(res: Any) -> dict[str, Any] | None:
         "yaxis": {"title": {"text": "share where the verdict truly holds"}, "range": [0, 1]},
     }
     return {"id": "fig-calibration", "kind": "plain", "data": data, "layout": layout}
+
+
+# ---------------------------------------------------------------------------------------------
+# diagnose
+
+
+def _diagnosis_page(page: _Page, d: Any, case: Any) -> None:
+    from counterfault.report import diagnosis as rd
+
+    page.kind = "diagnosis"
+    page.title = f"{d.scenario}: diagnosis of {d.plant} from a log"
+    page.subtitle = (
+        f"{len(d.hypotheses)} hypotheses (fault sets up to {d.priors.get('max_faults')}),"
+        f" the {d.method} estimator, {d.seconds:.1f} s"
+    )
+    page.result = d.to_dict()
+    extra = [
+        ("candidate faults", ", ".join(d.priors.get("candidates", [])) or "-"),
+        ("prior probability of each fault", f"{d.priors.get('fault_prior_probability'):g}"),
+        ("estimator", d.method),
+    ]
+    if case is None:
+        _case_section(page, d.scenario, extra=extra)
+    else:  # the protocol only: its factual faults are not the diagnosis' candidates
+        o = case.options
+        _case_section(page, d.scenario, case.plant, None, o.duration, o.dt, extra=extra)
+    blocks = page.section("answer", "The answer")
+    blocks.append(
+        {
+            "kind": "verdicts",
+            "id": "diagnosis-answer",
+            "items": [
+                {
+                    "cls": "diag-" + rd.answer_class(d),
+                    "fault": "+".join(d.map) if d.map else "",
+                    "symptom": "",
+                    "text": d.verdict(),
+                }
+            ],
+        }
+    )
+    blocks.append({"kind": "kv", "id": "diagnosis-detection", "rows": rd.detection_rows(d)})
+    blocks = page.section("hypotheses", "Hypotheses")
+    head, rows = rd.hypotheses_table(d)
+    page.table(
+        blocks,
+        "diagnosis-hypotheses",
+        head,
+        rows,
+        [h.label for h in d.hypotheses],
+        "most probable first; sizes in the fault's unit (SI); log evidence: BIC, see"
+        " docs/diagnosis.md",
+    )
+    blocks = page.section("marginals", "Probability of each fault")
+    page.table(blocks, "diagnosis-marginals", ["fault", "P(active | log)"], rd.marginal_rows(d))
+    if d.marginals:
+        page.figure(
+            blocks,
+            _marginals_figure(d),
+            300,
+            "P(fault active | log): the posterior mass of the hypotheses that hold the fault.",
+        )
+    blocks = page.section("credible", "Credible set")
+    page.table(
+        blocks,
+        "diagnosis-credible",
+        ["hypothesis", "posterior", "cumulative"],
+        rd.credible_rows(d),
+        caption="the fewest hypotheses that hold 95 % of the posterior",
+    )
+    blocks = page.section("isolability", "What the sensors cannot tell apart")
+    blocks.append(
+        {"kind": "lines", "id": "diagnosis-isolability", "items": rd.isolability_lines(d)}
+    )
+    head, rows = rd.isolability_table(d)
+    if rows:
+        page.table(
+            blocks,
+            "diagnosis-isolability-matrix",
+            head,
+            rows,
+            caption=d.isolability.get("convention") or None,
+        )
+    if d.notes:
+        blocks = page.section("notes", "Notes")
+        blocks.append({"kind": "lines", "id": "diagnosis-notes", "items": list(d.notes)})
+    top = d.hypotheses[0] if d.hypotheses else None
+    est = d.estimates.get(top.label) if top is not None else None
+    if est is None:
+        return
+    if d.explained:
+        what = f"the most probable hypothesis, {top.label}"
+    else:
+        what = f"the most probable hypothesis, {top.label}, which does NOT explain the log"
+    _estimate_sections(
+        page,
+        est,
+        title=f"Fit of {what}",
+        figure_title=f"Measured channels against the fit of {top.label}",
+    )
+
+
+def _marginals_figure(d: Any) -> dict[str, Any]:
+    faults = list(d.marginals)
+    shown = set(d.map or ())
+    data = [
+        {
+            "type": "bar",
+            "name": "P(active | log)",
+            "x": faults,
+            "y": [float(d.marginals[f]) for f in faults],
+            "marker": {"color": ["#c62828" if f in shown else "#6fa8dc" for f in faults]},
+            "hovertemplate": "%{x}: %{y:.3g}<extra></extra>",
+        }
+    ]
+    layout = {
+        "margin": {"l": 60, "r": 20, "t": 20, "b": 40},
+        "showlegend": False,
+        "yaxis": {"title": {"text": "P(active | log)"}, "range": [0, 1.05]},
+    }
+    return {"id": "fig-marginals", "kind": "plain", "data": data, "layout": layout}
