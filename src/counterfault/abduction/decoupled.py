@@ -16,10 +16,10 @@ speed) over the whole log, for every world of every Jacobian.  Here they are not
   averaged over each bin by a quadrature ``mean_x`` with ``d mean_x/dt = x`` (its increment
   over a bin divided by ``B`` is the bin mean), so the engine records only at bin edges.
 
-The derived plant is slow, so RK4 takes steps of ``B / STEPS_PER_BIN`` (50 ms at 1 s bins),
-checked against the plant's own dt check and halved until it passes.  The cost is that of
-the remaining slow states at that step: for the motor's 1200 s log, 2.4e4 steps a world
-instead of 1.2e7.
+The derived plant is slow, so RK4 takes steps of ``B / STEPS_PER_BIN`` (50 ms at 1 s bins;
+at most ``MAX_STEP``), checked against the plant's own dt check and halved until it passes.
+The cost is that of the remaining slow states at that step: for the motor's 1200 s log,
+2.4e4 steps a world instead of 1.2e7.
 
 The residual of a substituted channel has two sources of noise, both from the sensors: the
 two edge samples (``2 (sigma^2 + q^2/12)``) and the noise of the measured inputs integrated
@@ -38,6 +38,7 @@ gate shape leaves the plant to the full replay.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -48,8 +49,10 @@ from counterfault.abduction.problem import AbductionError, Problem
 from counterfault.scm.interventions import World
 from counterfault.scm.model import Input, Plant, Sensor, State
 
-#: steps of the fit per bin (the largest step; halved while the dt check refuses it)
+#: steps of the fit per bin (the largest step; halved while the dt check refuses it), and
+#: the longest step [s] whatever the bin (the inputs are averaged over a step)
 STEPS_PER_BIN = 20
+MAX_STEP = 0.05
 #: prefix of a substituted state's quadrature (its model increment over a bin)
 INT = "int_"
 #: prefix of a channel's or reported state's running integral (its bin mean times B)
@@ -206,7 +209,7 @@ class DecoupledModel:
         self._split: dict[str, tuple[float, np.ndarray]] = {}
         base = problem.sensors if problem.sensors is not None else SensorConfig()
         self.sensors = replace(base, noise=False)
-        steps = STEPS_PER_BIN
+        steps = max(STEPS_PER_BIN, math.ceil(B / MAX_STEP - 1e-9))
         while True:
             dt = B / steps
             if dt <= problem.dt * (1 + 1e-9):
