@@ -147,6 +147,38 @@ def test_a_current_sensor_gain_error_is_taken_for_a_brush_drop_on_a_short_log(ca
     assert d.detection.detected and d.map == ("FEF2",)
 
 
+def test_the_calibration_cache_reuses_a_threshold_only_for_the_same_test(
+    case, cal, tmp_path, monkeypatch
+):
+    import counterfault.diagnosis.diagnose as dg
+
+    made = []
+
+    def fake(ctx, n, rate, false_alarm):
+        made.append((n, rate))
+        return cal
+
+    monkeypatch.setattr(dg, "_calibrate", fake)
+    first = calibrate(case, calibration_logs_n=3, rate=1000.0, calibration_cache=tmp_path)
+    again = calibrate(case, calibration_logs_n=3, rate=1000.0, calibration_cache=tmp_path)
+    assert made == [(3, 1000.0)] and first == cal  # the second one was read back
+    assert again.statistics == cal.statistics and again.threshold == cal.threshold
+    assert dict(again.nominal) == dict(cal.nominal) and again.method == cal.method
+    # another rate, number of logs or prior is another calibration
+    calibrate(case, calibration_logs_n=3, rate=500.0, calibration_cache=tmp_path)
+    calibrate(case, calibration_logs_n=4, rate=1000.0, calibration_cache=tmp_path)
+    calibrate(
+        case, calibration_logs_n=3, rate=1000.0, calibration_cache=tmp_path, tolerances={"R0": 0.1}
+    )
+    assert made[1:] == [(3, 500.0), (4, 1000.0), (3, 1000.0)]
+    assert len(list(tmp_path.glob("*.json"))) == 4
+    # a damaged file is ignored and rewritten
+    for p in tmp_path.glob("*.json"):
+        p.write_text("{not json")
+    calibrate(case, calibration_logs_n=3, rate=1000.0, calibration_cache=tmp_path)
+    assert len(made) == 5
+
+
 def test_bad_arguments_are_refused_naming_them(case, cal, fmf1):
     log = fmf1[1]
     with pytest.raises(DiagnosisError, match="max_faults 9: plant 'dc_motor' has only 8"):
@@ -199,15 +231,27 @@ def test_cli_diagnose_writes_json_and_refuses_bad_input(tmp_path, fmf1):
     r = runner.invoke(app, ["diagnose", "overheating", str(traj)])
     assert r.exit_code == 2 and "Traceback" not in r.output
     out = tmp_path / "out"
+    cache = ["--calibration-cache", str(tmp_path / "cal")]
     r = runner.invoke(
         app,
         ["diagnose", str(scen), str(traj), "--max-faults", "1", "--calibration-logs", "3"]
+        + cache
         + ["--json", "--out", str(out)],
     )
     assert r.exit_code == 0, r.output
     d = json.loads(r.stdout)
     assert KEYS <= set(d) and d["map"] == ["FMF1"] and d["explained"]
     assert (out / "diagnosis.json").exists() and (out / "diagnosis.txt").exists()
+    assert any("stored in the calibration cache" in n for n in d["notes"])
+    assert len(list((tmp_path / "cal").glob("*.json"))) == 1
+    # the same test protocol again: the threshold is reused, and the output says so
+    r = runner.invoke(
+        app,
+        ["diagnose", str(scen), str(traj), "--max-faults", "1", "--calibration-logs", "3"] + cache,
+    )
+    assert r.exit_code == 0, r.output
+    assert "reused from the calibration cache" in r.output
+    assert f"threshold {d['detection']['threshold']:.4g}" in r.output
 
 
 def test_verdicts_mixed_over_the_diagnosis(case, cal, fmf1):

@@ -768,6 +768,16 @@ def diagnose(
     calibration_logs: Annotated[
         int, typer.Option(help="simulated healthy logs the detection threshold is set on")
     ] = 20,
+    calibration_cache: Annotated[
+        Path | None,
+        typer.Option(
+            help="folder the detection threshold of each test protocol is kept in and reused"
+            " from (default: calibrations/ beside the kernel cache)"
+        ),
+    ] = None,
+    no_calibration_cache: Annotated[
+        bool, typer.Option("--no-calibration-cache", help="calibrate afresh, keep nothing")
+    ] = False,
     as_json: Annotated[
         bool, typer.Option("--json", help="print one JSON object on stdout")
     ] = False,
@@ -779,9 +789,12 @@ def diagnose(
     faults (a posterior over fault sets up to --max-faults), and what the sensors cannot tell
     apart.  The scenario gives the protocol; its faults are ignored (every fault of the plant
     is a candidate)."""
+    from counterfault.diagnosis.calibration_cache import default_folder
     from counterfault.diagnosis.diagnose import diagnose as _diagnose
 
     _check_out(out_dir)
+    _check_out(calibration_cache, "--calibration-cache")
+    cal_dir = None if no_calibration_cache else (calibration_cache or default_folder())
     with _user_errors():
         sc = _load(scenario)
         case = sc.case()
@@ -799,6 +812,7 @@ def diagnose(
                 bin_width=opts.get("bin_width", 1.0),
                 adequacy_limit=opts.get("adequacy_limit", 3.0),
                 progress=cb,
+                calibration_cache=cal_dir,
             )
         lines = result.lines()
         if out_dir is not None:

@@ -100,6 +100,7 @@ def abduce_problem(
     method: str = "auto",
     max_iterations: int | None = None,
     fit_onsets: tuple[str, ...] = (),
+    feature_cache: dict | None = None,
 ) -> Estimate:
     """Estimate the factual plant from ``log`` (see :class:`Problem` for the arguments).
 
@@ -109,7 +110,10 @@ def abduce_problem(
     plant), ``"auto"`` the reduced model where the plant has one and every candidate fault
     acts over the whole log, else the generic estimator.  ``fit_onsets``: candidate faults
     whose onset is estimated too (the generic estimator; the template's start the first
-    guess).
+    guess).  ``feature_cache``: a dict the caller owns for the fits of one log (a
+    diagnosis fits many hypotheses to it): the reduced model's bin features, which depend
+    on the log and the problem's settings but not on the hypothesis, are computed once per
+    distinct setting and kept there (keyed on everything they read).
     """
     if method not in METHODS:
         raise AbductionError(f"method must be one of {list(METHODS)}, got {method!r}")
@@ -139,7 +143,7 @@ def abduce_problem(
         )
     simple = not problem.timed and not problem.fit_onsets
     if method == "reduced" or (method == "auto" and rm is not None and simple):
-        return _fit_reduced(problem, rm)
+        return _fit_reduced(problem, rm, feature_cache)
     from counterfault.abduction import generic
 
     start = None
@@ -151,7 +155,7 @@ def abduce_problem(
     return generic.fit(problem, start=start)
 
 
-def _fit_reduced(problem: Problem, rm: ModuleType) -> Estimate:
+def _fit_reduced(problem: Problem, rm: ModuleType, cache: dict | None = None) -> Estimate:
     """Fit the plant's reduced model to the log (see the module docstring)."""
     plant, template, nominal = problem.plant, problem.template, problem.nominal
     profiles, sensors, log = problem.profiles, problem.sensors, problem.log
@@ -187,18 +191,39 @@ def _fit_reduced(problem: Problem, rm: ModuleType) -> Estimate:
         u0[plant.actuator] = 0.0
         init = {s: float(plant.initial[s](nominal, u0)) for s in plant.state_names}
     sig, quanta = _sensor_table(plant, sensors)
-    F = rm.features(
-        log,
-        profiles,
-        nominal,
-        sig,
-        quanta=quanta,
-        sector=any(f.id in getattr(rm, "SECTOR_FAULTS", ()) for f in template.faults),
-        duration=duration,
-        bin_width=bin_width,
-        t0=t0,
-        initial=init,
+    sector = any(f.id in getattr(rm, "SECTOR_FAULTS", ()) for f in template.faults)
+    key = (
+        id(log),
+        sector,
+        tuple(sorted(nominal.items())),
+        tuple(sorted(sig.items())),
+        tuple(sorted(quanta.items())),
+        duration,
+        bin_width,
+        t0,
+        tuple(sorted(init.items())),
+        tuple(sorted(profiles)),
     )
+    hit = cache.get(key) if cache is not None else None
+    if (
+        hit is not None and hit[0] is log and all(hit[1][n] is profiles[n] for n in profiles)
+    ):  # the very log and profiles (an id alone may be reused)
+        F = hit[2]
+    else:
+        F = rm.features(
+            log,
+            profiles,
+            nominal,
+            sig,
+            quanta=quanta,
+            sector=sector,
+            duration=duration,
+            bin_width=bin_width,
+            t0=t0,
+            initial=init,
+        )
+        if cache is not None:
+            cache[key] = (log, dict(profiles), F)
     cands = {f.id: f for f in template.faults}
     links = {fid: rm.LINKS[fid] for fid in cands if fid in rm.LINKS}
     linked_params = {par for par, _ in links.values()}
@@ -286,6 +311,9 @@ def _fit_reduced(problem: Problem, rm: ModuleType) -> Estimate:
     draws = {k: [] for k in map_hidden}
     for _ in range(band_samples):
         xs = rng.multivariate_normal(sol.x, cov, method="eigh")
+        # as in resid: a draw from a degenerate fit's huge covariance is held within e^6 of
+        # nominal (else math.exp overflows; measured on a late-load-step log)
+        xs[: len(fitted)] = np.clip(xs[: len(fitted)], -6.0, 6.0)
         hs = rm.hidden(values(xs), F)
         for k in hs:
             draws[k].append(hs[k])

@@ -36,9 +36,11 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from types import MappingProxyType
 from typing import Any, TypeVar, cast
 
@@ -508,19 +510,19 @@ class _Ctx:
         faults = tuple(Fault(f, _guess(self.case, f), start) for f in H)
         return replace(self.healthy, faults=faults)
 
-    def fit(self, H: tuple[str, ...], lg: Any) -> Estimate:
+    def fit(self, H: tuple[str, ...], lg: Any, cache: dict | None = None) -> Estimate:
         import warnings
 
         # a wrong hypothesis is often a degenerate fit (a ridge, a diverged trial world):
         # its numerical warnings are expected, recorded and said in the notes, not raised
         with warnings.catch_warnings(record=True) as caught, np.errstate(all="ignore"):
             warnings.simplefilter("always", RuntimeWarning)
-            est = self._fit(H, lg)
+            est = self._fit(H, lg, cache)
         if any(issubclass(w.category, RuntimeWarning) for w in caught):
             self.warned.add(H)
         return est
 
-    def _fit(self, H: tuple[str, ...], lg: Any) -> Estimate:
+    def _fit(self, H: tuple[str, ...], lg: Any, cache: dict | None = None) -> Estimate:
         from counterfault.abduction.estimate import abduce_problem
 
         return abduce_problem(
@@ -533,14 +535,16 @@ class _Ctx:
             tolerances=self.tol,
             method=self.method,
             fit_onsets=H if self.fit_onsets else (),
+            feature_cache=cache,
             **self.common,
         )
 
     def fit_all(self, lg: Any, sets: Sequence[tuple[str, ...]], failed: dict) -> dict:
         out: dict[tuple[str, ...], Estimate] = {}
+        cache: dict = {}  # the log's bin features, shared by its hypotheses' fits
         for H in sets:
             try:
-                out[H] = self.fit(H, lg)
+                out[H] = self.fit(H, lg, cache)
             except AbductionError as exc:
                 if not H:
                     raise
@@ -633,6 +637,7 @@ def calibrate(
     bin_width: float = 1.0,
     adequacy_limit: float = 3.0,
     false_alarm: float = FALSE_ALARM,
+    calibration_cache: str | os.PathLike | None = None,
 ) -> Calibration:
     """The detection threshold of ``case``'s test from ``calibration_logs_n`` simulated healthy
     logs recorded at ``rate`` [Hz] (the rate of the logs it will judge); reusable by
@@ -647,7 +652,37 @@ def calibrate(
         adequacy_limit=adequacy_limit,
         sensors=sensors,
     )
-    return _calibrate(ctx, calibration_logs_n, rate, false_alarm)
+    return _cached_calibrate(ctx, calibration_logs_n, rate, false_alarm, calibration_cache)[0]
+
+
+def _cached_calibrate(
+    ctx: _Ctx, n: int, rate: float, false_alarm: float, folder: str | os.PathLike | None
+) -> tuple[Calibration, str | None]:
+    """:func:`_calibrate`, kept in ``folder`` (see
+    :mod:`counterfault.diagnosis.calibration_cache`) when one is given; with a note saying
+    whether it was reused or stored."""
+    if folder is None:
+        return _calibrate(ctx, n, rate, false_alarm), None
+    from counterfault.diagnosis import calibration_cache as cc
+
+    if isinstance(n, int) and not isinstance(n, bool) and n >= 3:
+        k, desc = cc.key(ctx, n, rate, false_alarm)
+        hit = cc.load(Path(folder), k)
+        try:
+            cal = None if hit is None else Calibration(**hit[0])
+        except (TypeError, ValueError):  # a stored calibration that does not validate
+            cal = None
+        if cal is not None and hit is not None:
+            ctx.done += n * (1 + len(ctx.cands))
+            ctx.tick()
+            return cal, (
+                f"detection threshold reused from the calibration cache ({hit[1]}: {n} healthy"
+                " logs of this test protocol, made earlier; delete the file to recalibrate)"
+            )
+    t0 = time.perf_counter()
+    cal = _calibrate(ctx, n, rate, false_alarm)
+    path = cc.store(Path(folder), k, desc, cal, time.perf_counter() - t0)
+    return cal, f"detection threshold calibrated and stored in the calibration cache ({path})"
 
 
 @_one_blas_thread
@@ -668,6 +703,7 @@ def diagnose(
     false_alarm: float = FALSE_ALARM,
     progress: Callable[[int, int], None] | None = None,
     sensors: Sequence[str] | None = None,
+    calibration_cache: str | os.PathLike | None = None,
 ) -> Diagnosis:
     """Diagnose ``case``'s plant from ``log`` (see the module docstring).
 
@@ -680,7 +716,9 @@ def diagnose(
     the estimator ("auto": the plant's reduced model where it has one); ``fit_onsets``:
     estimate each fault's onset (default: where the estimator can, i.e. the generic one);
     ``sensors``: the sensors of the isolability analysis and of the structural pruning (a
-    fault no residual of theirs reacts to is left out; default: the log's).
+    fault no residual of theirs reacts to is left out; default: the log's);
+    ``calibration_cache``: a folder where the calibration of this test is kept and reused
+    (:mod:`counterfault.diagnosis.calibration_cache`; None: calibrate every time).
     """
 
     t_start = time.perf_counter()
@@ -718,7 +756,11 @@ def diagnose(
     sets = list(dict.fromkeys([*hyps, *ctx.singles]))
     ctx.total = len(sets) + (0 if calibration else 1 + calibration_logs_n * (1 + len(cands)))
     if calibration is None:
-        calibration = _calibrate(ctx, calibration_logs_n, _log_rate(log, plant), false_alarm)
+        calibration, cache_note = _cached_calibrate(
+            ctx, calibration_logs_n, _log_rate(log, plant), false_alarm, calibration_cache
+        )
+        if cache_note:
+            notes.append(cache_note)
     elif dict(calibration.nominal) != ctx.nominal or calibration.alternatives != tuple(cands):
         raise DiagnosisError(
             "calibration: made for other healthy-value priors or candidates than this diagnosis"
