@@ -16,8 +16,10 @@ What is simulated (every log with its own noise seed, the paper's sensor noise, 
   its own simulated healthy logs by the unchanged calibration method, like every protocol's;
 * **single** faults (``--per-fault`` per estimable fault, on ``load_steps``), sizes log-uniform
   between 1 and 10 times the fault's minimum detectable size from
-  :mod:`counterfault.diagnosis.quantitative` for that protocol (``--sizes prior``: 1-10 times the
-  larger of that and the healthy-value prior's half-width, for a linked fault);
+  :mod:`counterfault.diagnosis.quantitative` for that protocol (``--sizes estimator``: 1-10
+  times the larger of that and the estimator's own MDS, sqrt(lambda) times the sd of the
+  fault's size in a single-fault fit to a nominal healthy log, where the nuisance parameters
+  and their healthy-value priors are free: the quantitative MDS takes them as known);
 * **double** faults (``--doubles``, random pairs, sizes as above);
 * **three-tank** logs (the generic estimator, onsets estimated; one healthy log, the rest single
   faults with a random onset in the middle half of the log, sizes 1-10 x MDS);
@@ -366,7 +368,15 @@ def _metrics(recs: list[dict], iso: _Iso, cands: list[str]) -> dict:
     conf = {f: dict.fromkeys(labels, 0) for f in cands}
     for r in single:
         m = r["map"]
-        col = "not explained" if m is None else "healthy" if not m else m[0] if len(m) == 1 else "pair"
+        col = (
+            "not explained"
+            if m is None
+            else "healthy"
+            if not m
+            else m[0]
+            if len(m) == 1
+            else "pair"
+        )
         conf[r["truth"][0]][col] += 1
     out["confusion_single"] = conf
     # calibration of the marginals over the in-model logs
@@ -429,7 +439,9 @@ def _metrics(recs: list[dict], iso: _Iso, cands: list[str]) -> dict:
             e = pairs.setdefault(key, {"n": 0, "isolability": why})
             e["n"] += 1
     out["confused_pairs"] = pairs
-    out["confusions_not_predicted"] = sorted(k for k, v in pairs.items() if v["isolability"] is None)
+    out["confusions_not_predicted"] = sorted(
+        k for k, v in pairs.items() if v["isolability"] is None
+    )
     walls = [r["wall_s"] for r in recs]
     out["wall_s"] = {"per_log_mean": _rate(walls), "diagnoses": len(walls)}
     return out
@@ -448,7 +460,9 @@ def _targets(m: dict, tank: dict | None) -> list[dict]:
     return [
         row("false alarms on healthy logs", fa, "<= 0.01", fa is not None and fa <= 0.01),
         row("detection at >= 1x MDS", det, ">= 0.95", det is not None and det >= 0.95),
-        row("mean posterior of the true set, isolable", pi, ">= 0.90", pi is not None and pi >= 0.9),
+        row(
+            "mean posterior of the true set, isolable", pi, ">= 0.90", pi is not None and pi >= 0.9
+        ),
         row("exact-set accuracy, single", es["single"], ">= 0.95", (es["single"] or 0) >= 0.95),
         row("exact-set accuracy, double", es["double"], ">= 0.80", (es["double"] or 0) >= 0.80),
         row("ECE of the marginals", ece, "<= 0.05", ece is not None and ece <= 0.05),
@@ -470,17 +484,28 @@ def _diagnose_all(case, cal, specs, args, recs, progress) -> None:
         progress(recs[-1])
 
 
-def _sizes(rng, faults, iso, args, case) -> tuple[dict, dict]:
-    from counterfault.abduction.estimate import reduced_model
+def _estimator_mds(case, cal, args) -> dict[str, float]:
+    """Each fault's minimum detectable size as the diagnosis' own fit sees it: sqrt(lambda)
+    times the sd of its size in the single-fault fit to a nominal healthy log (the sd carries
+    the nuisance parameters and their healthy-value priors, which the quantitative MDS, all
+    parameters known, does not); lambda = (z_{1-a/2} + z_b)^2 as there."""
+    from scipy.stats import norm
 
-    rm = reduced_model(case.plant)
-    links = getattr(rm, "LINKS", {}) if rm is not None else {}
+    from counterfault.diagnosis.diagnose import diagnose
+
+    lam = (norm.ppf(1 - 0.01 / 2) + norm.ppf(0.99)) ** 2
+    s = {"params": dict(case.factual.parameters), "faults": [], "seed": 424242}
+    _simulate(case, [s])
+    d = diagnose(case, s["log"], max_faults=1, calibration=cal)
+    return {h.faults[0]: math.sqrt(lam) * h.sizes[h.faults[0]][1] for h in d.hypotheses if h.faults}
+
+
+def _sizes(rng, faults, iso, args, case, emds) -> tuple[dict, dict]:
     sizes, ratio = {}, {}
     for f in faults:
         base = iso.mds(f)
-        if args.sizes == "prior" and f in links:
-            par = links[f][0]
-            base = max(base, _tolerances(case).get(par, 0.0) * abs(case.nominal[par]))
+        if args.sizes == "estimator":
+            base = max(base, emds.get(f, base))
         r = float(np.exp(rng.uniform(0.0, math.log(10.0))))
         sizes[f] = r * base
         ratio[f] = sizes[f] / iso.mds(f)
@@ -512,9 +537,10 @@ def run(args: argparse.Namespace) -> dict:
 
     def progress(r):
         if not args.json:
+            what = r.get("oom") or "+".join(r["truth"]) or "healthy"
+            got = "not explained" if r["map"] is None else "+".join(r["map"]) or "healthy"
             print(
-                f"  {r['kind']:<8} {r['profile']:<10} {r.get('oom') or '+'.join(r['truth']) or 'healthy':<14}"
-                f" -> {'not explained' if r['map'] is None else '+'.join(r['map']) or 'healthy':<14}"
+                f"  {r['kind']:<8} {r['profile']:<10} {what:<14} -> {got:<14}"
                 f" P(true) {r['p_true']:.3f} stat {r['statistic']:.3g}/{r['threshold']:.3g}"
                 f" ({r['wall_s']:.1f} s)",
                 file=sys.stderr,
@@ -543,15 +569,16 @@ def run(args: argparse.Namespace) -> dict:
         _simulate(cases[name], specs)
         _diagnose_all(cases[name], cals[name], specs, args, recs, progress)
     # single and double faults on the load-step protocol
+    emds = _estimator_mds(main, cals["load_steps"], args)
     specs = []
     for f in cands:
         for _ in range(args.per_fault):
-            sz, ra = _sizes(rng, [f], iso, args, main)
+            sz, ra = _sizes(rng, [f], iso, args, main, emds)
             specs.append(spec("single", "load_steps", main, [f], sz, ra))
     pairs = list(itertools.combinations(cands, 2))
     for _ in range(args.doubles):
         pr = pairs[int(rng.integers(len(pairs)))]
-        sz, ra = _sizes(rng, pr, iso, args, main)
+        sz, ra = _sizes(rng, pr, iso, args, main, emds)
         specs.append(spec("double", "load_steps", main, pr, sz, ra))
     for k in range(0, len(specs), 24):
         part = specs[k : k + 24]
@@ -597,6 +624,7 @@ def run(args: argparse.Namespace) -> dict:
             " every fault over the whole log)",
         },
         "mds": {f: iso.mds(f) for f in cands},
+        "estimator_mds": emds,
         "thresholds": {k: c.threshold for k, c in cals.items()},
         "calibration_s": t_cal,
         "metrics": metrics,
@@ -690,7 +718,10 @@ def _three_tank(args, rng, seeds, progress) -> dict:
         "onset_errors_s": onset_err,
         "mds": {f: float(q.signature(f).mds) for f in cands},
         "records": [
-            {k: r[k] for k in ("truth", "sizes", "ratio", "onsets", "map", "p_true", "est", "wall_s")}
+            {
+                k: r[k]
+                for k in ("truth", "sizes", "ratio", "onsets", "map", "p_true", "est", "wall_s")
+            }
             for r in recs
         ],
     }
@@ -722,9 +753,12 @@ def _table(out: dict) -> list[str]:
         f"diagnose benchmark: commit {out['commit']}, {out['cpu']}, load average"
         f" {' '.join(f'{v:.1f}' for v in out['load_average'])}, {out['wall_s']:.0f} s",
         f"  {out['settings']['note']}",
-        f"  logs: {m['counts']}; thresholds {({k: round(v, 3) for k, v in out['thresholds'].items()})}",
-        f"  MDS ({out['settings']['sizes']} sizes 1-10x): "
+        f"  logs: {m['counts']}; thresholds"
+        f" { ({k: round(v, 3) for k, v in out['thresholds'].items()}) }",
+        f"  sizes 1-10x the {out['settings']['sizes']} basis; quantitative MDS: "
         + ", ".join(f"{f} {v:.3g}" for f, v in out["mds"].items()),
+        "  the estimator's MDS (sqrt(lambda) sd of the single-fault fit, nuisance parameters"
+        " free): " + ", ".join(f"{f} {v:.3g}" for f, v in out["estimator_mds"].items()),
         "",
         f"  {'figure':<44} {'value':>10} {'target':>9}  met",
     ]
@@ -774,7 +808,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-faults", type=int, default=2)
     ap.add_argument("--calibration-logs", type=int, default=20)
-    ap.add_argument("--sizes", choices=("mds", "prior"), default="mds")
+    ap.add_argument(
+        "--sizes",
+        choices=("mds", "estimator"),
+        default="mds",
+        help="size basis: the quantitative MDS, or the larger of it and the estimator's own",
+    )
     ap.add_argument("--calibration-cache", default=None, help="folder to keep thresholds in")
     ap.add_argument("--records", action="store_true", help="every log's record in the JSON")
     ap.add_argument("--quick", action="store_true", help="a few logs of each kind (minutes)")

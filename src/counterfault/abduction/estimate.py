@@ -240,9 +240,14 @@ def _fit_reduced(problem: Problem, rm: ModuleType, cache: dict | None = None) ->
     prior_sd = np.array([priors[fitted[j]].tolerance / math.sqrt(3.0) for j in prior_idx])
 
     def values(x: np.ndarray) -> dict[str, float]:
+        # effective values held within a factor e^6 of nominal, as resid holds them: a fit that
+        # ran off along a direction the log does not determine (x unbounded) must not overflow
         v = dict(nominal)
         for n, xi in zip(names, x, strict=True):
-            v[n] = float(nominal[n] * math.exp(xi)) if n in nominal else float(xi)
+            if n in nominal:
+                v[n] = float(nominal[n] * math.exp(min(max(float(xi), -6.0), 6.0)))
+            else:
+                v[n] = float(xi)
         return v
 
     channels = tuple(rm.CHANNELS)
@@ -311,10 +316,7 @@ def _fit_reduced(problem: Problem, rm: ModuleType, cache: dict | None = None) ->
     draws = {k: [] for k in map_hidden}
     for _ in range(band_samples):
         xs = rng.multivariate_normal(sol.x, cov, method="eigh")
-        # as in resid: a draw from a degenerate fit's huge covariance is held within e^6 of
-        # nominal (else math.exp overflows; measured on a late-load-step log)
-        xs[: len(fitted)] = np.clip(xs[: len(fitted)], -6.0, 6.0)
-        hs = rm.hidden(values(xs), F)
+        hs = rm.hidden(values(xs), F)  # values() holds a wild draw within e^6 of nominal
         for k in hs:
             draws[k].append(hs[k])
     # a draw from a poorly determined fit (one the adequacy check refuses) can leave the
