@@ -536,16 +536,15 @@ def run(args: argparse.Namespace) -> dict:
         t_cal[name] = time.perf_counter() - t
 
     def progress(r):
-        if not args.json:
-            what = r.get("oom") or "+".join(r["truth"]) or "healthy"
-            got = "not explained" if r["map"] is None else "+".join(r["map"]) or "healthy"
-            print(
-                f"  {r['kind']:<8} {r['profile']:<10} {what:<14} -> {got:<14}"
-                f" P(true) {r['p_true']:.3f} stat {r['statistic']:.3g}/{r['threshold']:.3g}"
-                f" ({r['wall_s']:.1f} s)",
-                file=sys.stderr,
-                flush=True,
-            )
+        what = r.get("oom") or "+".join(r["truth"]) or "healthy"
+        got = "not explained" if r["map"] is None else "+".join(r["map"]) or "healthy"
+        print(
+            f"  {r['kind']:<8} {r['profile']:<10} {what:<14} -> {got:<14}"
+            f" P(true) {r['p_true']:.3f} stat {r['statistic']:.3g}/{r['threshold']:.3g}"
+            f" ({r['wall_s']:.1f} s)",
+            file=sys.stderr,
+            flush=True,
+        )
 
     def spec(kind, profile, case, faults=(), sizes=None, ratio=None, oom=None, onsets=None):
         return {
