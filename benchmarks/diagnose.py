@@ -19,7 +19,8 @@ What is simulated (every log with its own noise seed, the paper's sensor noise, 
   :mod:`counterfault.diagnosis.quantitative` for that protocol (``--sizes estimator``: 1-10
   times the larger of that and the estimator's own MDS, sqrt(lambda) times the sd of the
   fault's size in a single-fault fit to a nominal healthy log, where the nuisance parameters
-  and their healthy-value priors are free: the quantitative MDS takes them as known);
+  and their healthy-value priors are free: the quantitative MDS takes them as known; a fault
+  that shifts a parameter is held to 50 % of its nominal value, where the engine's step holds);
 * **double** faults (``--doubles``, random pairs, sizes as above);
 * **three-tank** logs (the generic estimator, onsets estimated; one healthy log, the rest single
   faults with a random onset in the middle half of the log, sizes 1-10 x MDS);
@@ -500,7 +501,17 @@ def _estimator_mds(case, cal, args) -> dict[str, float]:
     return {h.faults[0]: math.sqrt(lam) * h.sizes[h.faults[0]][1] for h in d.hypotheses if h.faults}
 
 
+#: a linked fault (one that shifts a parameter) is held to this share of its parameter's
+#: nominal value: beyond it the world leaves the engine's step (FEF1 at 10 x the estimator's
+#: MDS, +2.1 ohm, puts the electrical pole beyond the RK4 bound at dt = 1e-4 s)
+LINKED_CAP = 0.5
+
+
 def _sizes(rng, faults, iso, args, case, emds) -> tuple[dict, dict]:
+    from counterfault.abduction.estimate import reduced_model
+
+    rm = reduced_model(case.plant)
+    links = getattr(rm, "LINKS", {}) if rm is not None else {}
     sizes, ratio = {}, {}
     for f in faults:
         base = iso.mds(f)
@@ -508,6 +519,8 @@ def _sizes(rng, faults, iso, args, case, emds) -> tuple[dict, dict]:
             base = max(base, emds.get(f, base))
         r = float(np.exp(rng.uniform(0.0, math.log(10.0))))
         sizes[f] = r * base
+        if f in links:
+            sizes[f] = min(sizes[f], LINKED_CAP * abs(case.nominal[links[f][0]]))
         ratio[f] = sizes[f] / iso.mds(f)
     return sizes, ratio
 
