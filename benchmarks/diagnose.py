@@ -62,6 +62,8 @@ from typing import Any
 import numpy as np
 
 RATE = 1000.0
+#: logs whose simulation failed (a world out of the engine's range), reported
+SKIPPED: list[dict] = []
 #: the out-of-model kinds
 OOM = ("gain_i", "late_load", "brush_current", "third_node", "k_temp")
 BRUSH_V_PER_A = 0.04
@@ -187,20 +189,33 @@ def _simulate(case: Any, specs: list[dict], plant: Any = None, extra: dict | Non
             )
             for j, s in enumerate(part)
         ]
-        res = simulate(
-            plant,
-            worlds,
-            controller=case.controller,
-            exogenous=case.exogenous,
-            options=replace(case.options, record_rate=RATE),
-            sensors=case.sensors,
-            seeds=tuple(s["seed"] for s in part),
-            nominal=nominal,
-        )
-        for j, s in enumerate(part):
-            s["log"] = Log.from_result(res, j)
-            s["Tw"] = _bin_truth(res.time, res.channel("T_w", j), case.options.duration)
-        del res
+
+        def run(ws, ss):
+            return simulate(
+                plant,
+                ws,
+                controller=case.controller,
+                exogenous=case.exogenous,
+                options=replace(case.options, record_rate=RATE),
+                sensors=case.sensors,
+                seeds=tuple(s["seed"] for s in ss),
+                nominal=nominal,
+            )
+
+        try:
+            runs = [(run(worlds, part), list(range(len(part))), part)]
+        except ValueError:  # a world left the engine's range: run them one by one, drop it
+            runs = []
+            for w, s in zip(worlds, part, strict=True):
+                try:
+                    runs.append((run([replace(w, group=0)], [s]), [0], [s]))
+                except ValueError as exc:
+                    s["skipped"] = str(exc).split(". ")[0]
+        for res, idx, ss in runs:
+            for j, s in zip(idx, ss, strict=True):
+                s["log"] = Log.from_result(res, j)
+                s["Tw"] = _bin_truth(res.time, res.channel("T_w", j), case.options.duration)
+        del runs
 
 
 # -- scoring one diagnosis ----------------------------------------------------------------------
@@ -478,6 +493,9 @@ def _diagnose_all(case, cal, specs, args, recs, progress) -> None:
     from counterfault.diagnosis.diagnose import diagnose
 
     for s in specs:
+        if "log" not in s:  # its simulation failed (said in the output)
+            SKIPPED.append({k: s[k] for k in ("kind", "faults_id", "sizes", "skipped")})
+            continue
         t = time.perf_counter()
         d = diagnose(case, s["log"], max_faults=args.max_faults, calibration=cal)
         recs.append(_score(s, d, time.perf_counter() - t))
@@ -505,6 +523,8 @@ def _estimator_mds(case, cal, args) -> dict[str, float]:
 #: nominal value: beyond it the world leaves the engine's step (FEF1 at 10 x the estimator's
 #: MDS, +2.1 ohm, puts the electrical pole beyond the RK4 bound at dt = 1e-4 s)
 LINKED_CAP = 0.5
+#: the faults held so (the electrical ones: resistance and magnet)
+CAPPED = ("FEF1", "FEF4")
 
 
 def _sizes(rng, faults, iso, args, case, emds) -> tuple[dict, dict]:
@@ -519,7 +539,7 @@ def _sizes(rng, faults, iso, args, case, emds) -> tuple[dict, dict]:
             base = max(base, emds.get(f, base))
         r = float(np.exp(rng.uniform(0.0, math.log(10.0))))
         sizes[f] = r * base
-        if f in links:
+        if f in links and f in CAPPED:
             sizes[f] = min(sizes[f], LINKED_CAP * abs(case.nominal[links[f][0]]))
         ratio[f] = sizes[f] / iso.mds(f)
     return sizes, ratio
@@ -642,6 +662,7 @@ def run(args: argparse.Namespace) -> dict:
         "metrics": metrics,
         "three_tank": tank,
         "targets": _targets(metrics, tank),
+        "skipped": SKIPPED,
         "wall_s": time.perf_counter() - t_run,
     }
     if args.records:
@@ -765,6 +786,7 @@ def _table(out: dict) -> list[str]:
         f"diagnose benchmark: commit {out['commit']}, {out['cpu']}, load average"
         f" {' '.join(f'{v:.1f}' for v in out['load_average'])}, {out['wall_s']:.0f} s",
         f"  {out['settings']['note']}",
+        f"  skipped (simulation out of range): {out['skipped']}",
         f"  logs: {m['counts']}; thresholds"
         f" { ({k: round(v, 3) for k, v in out['thresholds'].items()}) }",
         f"  sizes 1-10x the {out['settings']['sizes']} basis; quantitative MDS: "
