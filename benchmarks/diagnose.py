@@ -550,6 +550,7 @@ def run(args: argparse.Namespace) -> dict:
     from counterfault.scm.interventions import Fault
 
     t_run = time.perf_counter()
+    commit = _commit()  # the code this run loaded, not what HEAD is when it ends
     rng = np.random.default_rng(np.random.SeedSequence([args.seed, 0xBE7C]))
     seeds = iter(int(s) for s in np.random.SeedSequence([args.seed, 0x5EED]).generate_state(100000))
     scen = _scenarios(args.duration)
@@ -639,7 +640,7 @@ def run(args: argparse.Namespace) -> dict:
     tank = _three_tank(args, rng, seeds, progress) if args.three_tank else None
     out = {
         "command": " ".join(["python", "benchmarks/diagnose.py", *sys.argv[1:]]),
-        "commit": _commit(),
+        "commit": commit,
         "cpu": _cpu(),
         "load_average": os.getloadavg(),
         "settings": {
@@ -761,12 +762,20 @@ def _three_tank(args, rng, seeds, progress) -> dict:
 
 
 def _commit() -> str:
+    """HEAD, with "+changes" when src/ or benchmarks/ differ from it."""
     try:
-        return subprocess.run(
+        head = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--", "src", "benchmarks"],
+            capture_output=True,
+            text=True,
+            check=True,
         ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
+    return head + ("+changes" if dirty else "")
 
 
 def _cpu() -> str:
