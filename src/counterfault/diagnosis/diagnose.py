@@ -681,7 +681,10 @@ def _cached_calibrate(
             )
     t0 = time.perf_counter()
     cal = _calibrate(ctx, n, rate, false_alarm)
-    path = cc.store(Path(folder), k, desc, cal, time.perf_counter() - t0)
+    try:
+        path = cc.store(Path(folder), k, desc, cal, time.perf_counter() - t0)
+    except OSError as exc:  # a cache that cannot be written costs the next run time, not this one
+        return cal, f"detection threshold calibrated; the calibration cache {folder}: {exc}"
     return cal, f"detection threshold calibrated and stored in the calibration cache ({path})"
 
 
