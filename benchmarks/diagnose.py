@@ -690,7 +690,8 @@ def _three_tank(args, rng, seeds, progress) -> dict:
     data.setdefault("analysis", {})["removals"] = "each_candidate"
     case = parse_scenario(data).case()
     cands, _, _ = _estimable(case, "auto")
-    q = analyse_case(case, count_mso=False).quantitative
+    tank_iso = analyse_case(case, count_mso=False)
+    q = tank_iso.quantitative
     cal = calibrate(case, calibration_logs_n=3, rate=10.0, calibration_cache=args.calibration_cache)
     recs = []
     for j in range(args.three_tank):
@@ -740,7 +741,22 @@ def _three_tank(args, rng, seeds, progress) -> dict:
         for f in r["truth"]
         if f in r["est"] and r["est"][f]["onset"] is not None
     ]
+    confused = {}
+    for r in single:
+        for b in set(r["map"] or ()) - set(r["truth"]):
+            for a in r["truth"]:
+                why = None
+                if not (tank_iso.isolable(a, b) and tank_iso.isolable(b, a)):
+                    why = "structurally not isolable"
+                elif not q.pair(a, b).distinguishable:
+                    why = "numerically indistinguishable: " + q.pair(a, b).reason
+                e = confused.setdefault(f"{a} -> {b}", {"n": 0, "isolability": why})
+                e["n"] += 1
     return {
+        "confused_pairs": confused,
+        "confusions_not_predicted": sorted(
+            k for k, v in confused.items() if v["isolability"] is None
+        ),
         "duration_s": args.tank_duration,
         "logs": len(recs),
         "threshold": cal.threshold,
@@ -834,7 +850,8 @@ def _table(out: dict) -> list[str]:
             f"  three-tank ({t['logs']} logs of {t['duration_s']:g} s): false alarms"
             f" {t['false_alarms']}/{t['healthy_logs']}, detection {t['detection_rate']}, exact"
             f" {t['exact_set_accuracy']}, P(true) {t['mean_posterior_true_set']}, onset errors"
-            f" {t['onset_errors_s']}"
+            f" {t['onset_errors_s']}; confused {t['confused_pairs']}, not predicted by the"
+            f" isolability analysis: {t['confusions_not_predicted']}"
         )
     return L
 
