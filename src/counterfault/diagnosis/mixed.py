@@ -171,6 +171,9 @@ def explain_auto_cli(
         kw = dict(
             tolerances=dict(ab.priors), bin_width=ab.bin_width, adequacy_limit=ab.adequacy_limit
         )
+    from counterfault.diagnosis.calibration_cache import default_folder
+
+    kw["calibration_cache"] = default_folder()  # as `diagnose` does: the threshold is reused
     mx = explain_over_diagnosis(sc.case(), log, samples=samples, healthy_log=healthy_log, **kw)
     result = mx.to_dict()
     lines = mx.lines()
