@@ -334,7 +334,7 @@ def _ece(p: np.ndarray, y: np.ndarray, bins: int = 10) -> float:
     return float(e)
 
 
-def _metrics(recs: list[dict], iso: _Iso, cands: list[str]) -> dict:
+def _metrics(recs: list[dict], iso: _Iso, cands: list[str], emds: dict | None = None) -> dict:
     out: dict[str, Any] = {}
     healthy = [r for r in recs if r["kind"] == "healthy"]
     single = [r for r in recs if r["kind"] == "single"]
@@ -351,12 +351,35 @@ def _metrics(recs: list[dict], iso: _Iso, cands: list[str]) -> dict:
         for p in sorted({r["profile"] for r in healthy})
     }
     out["healthy_answered_healthy"] = _rate([r["map"] == [] for r in healthy])
-    edges = [1.0, 2.0, 5.0, 10.0001]
+    edges = [0.0, 1.0, 2.0, 5.0, 10.0, math.inf]
     det = {}
     for lo, hi in itertools.pairwise(edges):
         sel = [r for r in faulty if lo <= min(r["ratio"].values()) < hi]
-        det[f"{lo:g}-{hi:.0f}x"] = {"n": len(sel), "rate": _rate([r["detected"] for r in sel])}
+        det[f"{lo:g}-{hi:g}x"] = {"n": len(sel), "rate": _rate([r["detected"] for r in sel])}
     out["detection_by_size_over_mds"] = det
+    if emds:
+        # against the estimator's own MDS (nuisance parameters free): where it can see a fault
+        def er(r: dict) -> float:
+            return min(r["sizes"][f] / emds[f] for f in r["truth"])
+
+        out["detection_by_size_over_estimator_mds"] = {
+            f"{lo:g}-{hi:g}x": {
+                "n": len(sel := [r for r in faulty if lo <= er(r) < hi]),
+                "rate": _rate([r["detected"] for r in sel]),
+            }
+            for lo, hi in itertools.pairwise(edges)
+        }
+        seen = [r for r in faulty if er(r) >= 1.0 - 1e-9]
+        out["at_1x_estimator_mds_or_more"] = {
+            kind: {
+                "n": len(sel := [r for r in seen if r["kind"] == kind]),
+                "detection": _rate([r["detected"] for r in sel]),
+                "exact_set": _rate([r["map"] == r["truth"] for r in sel]),
+                "mean_posterior_true_set": _rate([r["p_true"] for r in sel]),
+                "not_explained": sum(r["map"] is None for r in sel),
+            }
+            for kind in ("single", "double")
+        }
     out["detection_rate_at_1x_mds_or_more"] = _rate([r["detected"] for r in faulty])
     out["detection_by_fault"] = {
         f: _rate([r["detected"] for r in single if r["truth"] == [f]]) for f in cands
@@ -636,7 +659,7 @@ def run(args: argparse.Namespace) -> dict:
             plant, extra = _variant_plant(kind)
             _simulate(main, specs, plant=plant, extra=extra)
         _diagnose_all(main, cals["load_steps"], specs, args, recs, progress)
-    metrics = _metrics(recs, iso, cands)
+    metrics = _metrics(recs, iso, cands, emds)
     tank = _three_tank(args, rng, seeds, progress) if args.three_tank else None
     out = {
         "command": " ".join(["python", "benchmarks/diagnose.py", *sys.argv[1:]]),
@@ -829,6 +852,8 @@ def _table(out: dict) -> list[str]:
         "",
         f"  false alarms by profile: {m['false_alarm_by_profile']}",
         f"  detection by size/MDS: {m['detection_by_size_over_mds']}",
+        f"  detection by size/estimator MDS: {m.get('detection_by_size_over_estimator_mds')}",
+        f"  at >= 1x the estimator's MDS: {m.get('at_1x_estimator_mds_or_more')}",
         f"  detection by fault: {m['detection_by_fault']}",
         f"  mean posterior of the true set (all faulty logs): {m['mean_posterior_true_set']}",
         f"  exact-set accuracy: {m['exact_set_accuracy']}",
