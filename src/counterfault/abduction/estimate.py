@@ -103,6 +103,7 @@ def abduce_problem(
     max_iterations: int | None = None,
     fit_onsets: tuple[str, ...] = (),
     structure_limit: float = STRUCTURE_LIMIT,
+    feature_cache: dict | None = None,
 ) -> Estimate:
     """Estimate the factual plant from ``log`` (see :class:`Problem` for the arguments).
 
@@ -114,7 +115,10 @@ def abduce_problem(
     simulated, ``"auto"`` the reduced model where the plant has one and every candidate fault
     acts over the whole log, else the generic estimator.  ``fit_onsets``: candidate faults
     whose onset is estimated too (the generic estimator; the template's start the first
-    guess).
+    guess).  ``feature_cache``: a dict the caller owns for the fits of one log (a
+    diagnosis fits many hypotheses to it): the reduced model's bin features, which depend
+    on the log and the problem's settings but not on the hypothesis, are computed once per
+    distinct setting and kept there (keyed on everything they read).
     """
     if method not in METHODS:
         raise AbductionError(f"method must be one of {list(METHODS)}, got {method!r}")
@@ -145,7 +149,7 @@ def abduce_problem(
         )
     simple = not problem.timed and not problem.fit_onsets
     if method == "reduced" or (method == "auto" and rm is not None and simple):
-        return _fit_reduced(problem, rm)
+        return _fit_reduced(problem, rm, feature_cache)
     from counterfault.abduction import generic
 
     start = None
@@ -164,7 +168,7 @@ def abduce_problem(
     return generic.fit(problem, start=start, decouple=decouple)
 
 
-def _fit_reduced(problem: Problem, rm: ModuleType) -> Estimate:
+def _fit_reduced(problem: Problem, rm: ModuleType, cache: dict | None = None) -> Estimate:
     """Fit the plant's reduced model to the log (see the module docstring)."""
     plant, template, nominal = problem.plant, problem.template, problem.nominal
     profiles, sensors, log = problem.profiles, problem.sensors, problem.log
@@ -200,18 +204,39 @@ def _fit_reduced(problem: Problem, rm: ModuleType) -> Estimate:
         u0[plant.actuator] = 0.0
         init = {s: float(plant.initial[s](nominal, u0)) for s in plant.state_names}
     sig, quanta = _sensor_table(plant, sensors)
-    F = rm.features(
-        log,
-        profiles,
-        nominal,
-        sig,
-        quanta=quanta,
-        sector=any(f.id in getattr(rm, "SECTOR_FAULTS", ()) for f in template.faults),
-        duration=duration,
-        bin_width=bin_width,
-        t0=t0,
-        initial=init,
+    sector = any(f.id in getattr(rm, "SECTOR_FAULTS", ()) for f in template.faults)
+    key = (
+        id(log),
+        sector,
+        tuple(sorted(nominal.items())),
+        tuple(sorted(sig.items())),
+        tuple(sorted(quanta.items())),
+        duration,
+        bin_width,
+        t0,
+        tuple(sorted(init.items())),
+        tuple(sorted(profiles)),
     )
+    hit = cache.get(key) if cache is not None else None
+    if (
+        hit is not None and hit[0] is log and all(hit[1][n] is profiles[n] for n in profiles)
+    ):  # the very log and profiles (an id alone may be reused)
+        F = hit[2]
+    else:
+        F = rm.features(
+            log,
+            profiles,
+            nominal,
+            sig,
+            quanta=quanta,
+            sector=sector,
+            duration=duration,
+            bin_width=bin_width,
+            t0=t0,
+            initial=init,
+        )
+        if cache is not None:
+            cache[key] = (log, dict(profiles), F)
     cands = {f.id: f for f in template.faults}
     links = {fid: rm.LINKS[fid] for fid in cands if fid in rm.LINKS}
     linked_params = {par for par, _ in links.values()}
@@ -228,9 +253,14 @@ def _fit_reduced(problem: Problem, rm: ModuleType) -> Estimate:
     prior_sd = np.array([priors[fitted[j]].tolerance / math.sqrt(3.0) for j in prior_idx])
 
     def values(x: np.ndarray) -> dict[str, float]:
+        # effective values held within a factor e^6 of nominal, as resid holds them: a fit that
+        # ran off along a direction the log does not determine (x unbounded) must not overflow
         v = dict(nominal)
         for n, xi in zip(names, x, strict=True):
-            v[n] = float(nominal[n] * math.exp(xi)) if n in nominal else float(xi)
+            if n in nominal:
+                v[n] = float(nominal[n] * math.exp(min(max(float(xi), -6.0), 6.0)))
+            else:
+                v[n] = float(xi)
         return v
 
     channels = tuple(rm.CHANNELS)
@@ -300,7 +330,7 @@ def _fit_reduced(problem: Problem, rm: ModuleType) -> Estimate:
     draws = {k: [] for k in map_hidden}
     for _ in range(band_samples):
         xs = rng.multivariate_normal(sol.x, cov, method="eigh")
-        hs = rm.hidden(values(xs), F)
+        hs = rm.hidden(values(xs), F)  # values() holds a wild draw within e^6 of nominal
         for k in hs:
             draws[k].append(hs[k])
     # a draw from a poorly determined fit (one the adequacy check refuses) can leave the
