@@ -45,6 +45,7 @@ from counterfault.abduction.problem import (
     Prior,
     Problem,
     _sensor_table,
+    one_blas_thread,
     residual_structure,
 )
 from counterfault.scm.interventions import World
@@ -277,7 +278,8 @@ def _fit_reduced(problem: Problem, rm: ModuleType, cache: dict | None = None) ->
 
     # unbounded: trf with bounds stalls in the tau_C / k_r / eta_h valley (measured); an
     # additive fault estimated below zero is reported as 0 and inactive
-    sol = least_squares(resid, x0, method="trf", x_scale="jac")
+    with one_blas_thread():
+        sol = least_squares(resid, x0, method="trf", x_scale="jac")
     r = rm.residuals(values(sol.x), F)
     fit = {c: float(np.sqrt(np.mean(r[c] ** 2))) for c in channels}
     structure = {c: residual_structure(r[c]) for c in channels}

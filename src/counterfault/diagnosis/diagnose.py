@@ -600,24 +600,16 @@ def _calibrate(ctx: _Ctx, n: int, rate: float, false_alarm: float) -> Calibratio
 
 
 def _one_blas_thread(fn: _F) -> _F:
-    """Run ``fn`` with one BLAS thread: its fits are small least-squares problems (a few
-    thousand rows, about ten columns), fastest on one thread, and several threads spin
-    against each other on a busy machine (an SVD of 3600 x 11 measured at 100 ms with two
-    OpenBLAS threads on the shared 2-core machine, 1.5 ms with one; ``diagnose`` on the
-    1200 s overheating log 210 s against 78 s)."""
+    """Run ``fn`` with one BLAS thread (:func:`counterfault.abduction.problem.one_blas_thread`:
+    ``diagnose`` on the 1200 s overheating log took 210 s with two OpenBLAS threads spinning
+    against each other on the shared 2-core machine, 78 s with one)."""
     import functools
+
+    from counterfault.abduction.problem import one_blas_thread
 
     @functools.wraps(fn)
     def run(*args: Any, **kw: Any) -> Any:
-        try:
-            from threadpoolctl import threadpool_limits
-        except ModuleNotFoundError:  # pragma: no cover - a declared dependency
-            return fn(*args, **kw)
-        # load scipy's own BLAS first: a limit reaches only the libraries loaded when it is set
-        import scipy.linalg  # noqa: F401
-        import scipy.optimize  # noqa: F401
-
-        with threadpool_limits(limits=1, user_api="blas"):
+        with one_blas_thread():
             return fn(*args, **kw)
 
     return cast(_F, run)
