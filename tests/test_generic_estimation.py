@@ -414,6 +414,31 @@ def test_the_scenario_chooses_the_estimator_and_a_bad_choice_is_refused(tmp_path
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("linear", [False, True])
+@pytest.mark.parametrize("n_samples, t0", [(12000, 0.0), (11990, 0.0), (12000, 0.5)])
+def test_step_means_by_reshaping_equal_the_integral_of_the_held_or_interpolated_signal(
+    linear, n_samples, t0, monkeypatch
+):
+    """The decoupled model's step means: the fast path (evenly spaced samples, a whole
+    number to a step) equals the general one (the integral of the held or linearly
+    interpolated signal, by cumulative sums) to rounding (1e-9; both sum 50 samples of unit
+    size), also where the log ends inside the last step and where the steps start later;
+    uneven samples are not taken by the fast path."""
+    from counterfault.abduction import decoupled as D
+
+    t = np.arange(n_samples) * 1e-3
+    v = np.random.default_rng(5).standard_normal(n_samples)
+    n = int((t[-1] + 1e-3 - t0) / 0.05)
+    fast = D._aligned_means(t, v, t0, 0.05, n, linear)
+    assert fast is not None and np.array_equal(fast, D.step_means(t, v, t0, 0.05, n, linear))
+    uneven = t.copy()
+    uneven[1] += 1e-7
+    assert D._aligned_means(uneven, v, t0, 0.05, n, linear) is None
+    monkeypatch.setattr(D, "_aligned_means", lambda *a: None)
+    general = D.step_means(t, v, t0, 0.05, n, linear=linear)
+    assert np.max(np.abs(fast - general)) < 1e-9
+
+
 def test_residual_structure_is_about_one_for_white_noise_and_large_for_a_course():
     """The statistic is chi-square over its 40 degrees of freedom for white residuals (95 %
     within 0.6-1.5 for 1200 bins: a fixed seed well inside), and a slow course of half the

@@ -162,6 +162,9 @@ def step_means(
     value before the first sample and the last after the last."""
     t = np.asarray(times, dtype=float)
     v = np.asarray(values, dtype=float)
+    fast = _aligned_means(t, v, t0, dt, n, linear)
+    if fast is not None:
+        return fast
     h = np.diff(t)
     slope = np.append(np.diff(v) / h, 0.0) if linear else np.zeros_like(v)
     cum = np.concatenate([[0.0], np.cumsum(v[:-1] * h + 0.5 * slope[:-1] * h**2)])
@@ -175,6 +178,33 @@ def step_means(
 
     edges = t0 + dt * np.arange(n + 1)
     return np.diff(integral(edges)) / dt
+
+
+def _aligned_means(
+    t: np.ndarray, v: np.ndarray, t0: float, dt: float, n: int, linear: bool
+) -> np.ndarray | None:
+    """:func:`step_means` by reshaping, where the samples are evenly spaced, a whole number of
+    them to a step and the steps start on samples (a log at its rate: 50 samples of 1 ms to
+    a 50 ms step); None otherwise."""
+    if t.size < 2:
+        return None
+    h = (t[-1] - t[0]) / (t.size - 1)
+    k = dt / h
+    i0 = (t0 - t[0]) / h
+    K, I0 = int(round(k)), int(round(i0))
+    if K < 1 or abs(k - K) > 1e-9 * k or abs(i0 - I0) > 1e-6 or I0 < 0:
+        return None
+    if I0 + n * K > t.size:
+        return None
+    # (a sample a rounding off its grid instant, 2e-10 of a spacing at 1200 s, may fall in
+    # the other step than the integral puts it: its share of a step mean moves by that much)
+    if not np.all(np.abs(t - (t[0] + h * np.arange(t.size))) <= 1e-6 * h):
+        return None
+    seg = v[I0 : I0 + n * K]
+    if linear:  # the trapezoid of each sample interval (the last value held past the end)
+        nxt = v[I0 + n * K] if I0 + n * K < t.size else v[-1]
+        seg = 0.5 * (seg + np.append(seg[1:], nxt))
+    return seg.reshape(n, K).mean(axis=1)
 
 
 class DecoupledModel:

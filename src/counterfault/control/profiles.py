@@ -184,7 +184,8 @@ class Held(Profile):
             )
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v))):
             raise ValueError("Held: times and values must be finite")
-        if np.any(np.diff(t) <= 0):
+        gaps = np.diff(t)
+        if np.any(gaps <= 0):
             raise ValueError("Held: times must be strictly increasing")
         t.setflags(write=False)
         v.setflags(write=False)
@@ -192,17 +193,19 @@ class Held(Profile):
         object.__setattr__(self, "values", v)
         # the sample at or before each time (a float time a hair below its sample instant,
         # k * dt rounded, still takes that sample: 1e-9 of the spacing is far above rounding);
-        # taken once: a median over a 1.2e6-sample log costs ~30 ms, and the engine evaluates
-        # a profile once per block
-        step = float(np.median(np.diff(t))) if t.size > 1 else 1.0
-        object.__setattr__(self, "_tol", 1e-9 * step)
+        # taken once (the engine evaluates a profile once per block); the spacing of evenly
+        # spaced samples is their mean, of others the median (~30 ms over a 1.2e6-sample log)
         # evenly spaced samples (a log at its rate): the index by arithmetic, not a search
-        # (within 1e-10 of a spacing, a tenth of the tolerance: the search and the arithmetic
-        # differ only for a time within that of a sample instant plus the tolerance)
-        even = False
+        # (within 5e-10 of a spacing, half the tolerance: a time near a sample instant, as a
+        # step's is, takes the same sample either way; the times of a 1200 s log at 1 kHz
+        # are off their grid by 2.3e-10 of a spacing, float rounding at 1200 s)
+        even, step = False, 1.0
         if t.size > 1:
             step = (t[-1] - t[0]) / (t.size - 1)
-            even = bool(np.all(np.abs(t - (t[0] + step * np.arange(t.size))) <= 1e-10 * step))
+            even = bool(np.all(np.abs(t - (t[0] + step * np.arange(t.size))) <= 5e-10 * step))
+            if not even:
+                step = float(np.median(gaps))
+        object.__setattr__(self, "_tol", 1e-9 * step)
         object.__setattr__(self, "_step", step if even else 0.0)
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
