@@ -54,6 +54,17 @@ def _source_digest(modules: list[str]) -> str:
     return h.hexdigest()
 
 
+def _version() -> str:
+    """The installed package's version (read from its metadata: importing the package itself
+    from here would be an import cycle, counterfault -> api -> diagnosis -> here)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("counterfault")
+    except PackageNotFoundError:  # pragma: no cover - run from a source tree, not installed
+        return "unknown"
+
+
 def _num(v: Any) -> Any:
     if isinstance(v, float):
         return v if math.isfinite(v) else repr(v)
@@ -62,7 +73,6 @@ def _num(v: Any) -> Any:
 
 def key(ctx: Any, n: int, rate: float, false_alarm: float) -> tuple[str, dict[str, Any]]:
     """The cache key of one calibration (hex digest) and the description it hashes."""
-    import counterfault
     from counterfault.abduction.estimate import reduced_model
 
     case, plant = ctx.case, ctx.plant
@@ -72,6 +82,7 @@ def key(ctx: Any, n: int, rate: float, false_alarm: float) -> tuple[str, dict[st
         "counterfault.abduction.estimate",
         "counterfault.abduction.problem",
         "counterfault.abduction.generic",
+        "counterfault.abduction.decoupled",
         "counterfault.abduction.log",
         "counterfault.sim.engine",
         "counterfault.sim.codegen",
@@ -79,7 +90,7 @@ def key(ctx: Any, n: int, rate: float, false_alarm: float) -> tuple[str, dict[st
     o = case.options
     desc: dict[str, Any] = {
         "format": FORMAT,
-        "version": counterfault.__version__,
+        "version": _version(),
         "sources": _source_digest(modules),
         "plant": {
             "name": plant.name,
