@@ -483,7 +483,6 @@ def fit(problem: Problem, start: Estimate | None = None, decouple: bool = True) 
             method_notes.append(f"every state replayed: {sub.reason}")
     increments = {s for s, _ in sub.pairs} if isinstance(model, decoupled.DecoupledModel) else set()
     use = {c: bins.use[c] for c in channels}
-    rows_bin = np.concatenate([np.flatnonzero(use[c]) for c in channels])
     prior_idx = [j for j, n in enumerate(coords.names) if n in priors]
     prior_sd = np.array([priors[coords.names[j]].tolerance / math.sqrt(3.0) for j in prior_idx])
     prior_lin = [coords.kind[j] == "linear" for j in prior_idx]
@@ -590,10 +589,7 @@ def fit(problem: Problem, start: Estimate | None = None, decouple: bool = True) 
     # raw matrix would cut a direction only the priors close (its variance set to 0, not
     # large)
     d = np.sqrt(np.maximum(np.diag(H), 1e-300))
-    Hi = np.linalg.pinv(H / np.outer(d, d))
-    cov = Hi / np.outer(d, d) * s2
-    if HAC_LAG is not None:
-        cov = _robust_cov(Jm[:n_data], r_data, rows_bin, Hi, d, Jm[n_data:], HAC_LAG, s2)
+    cov = np.linalg.pinv(H / np.outer(d, d)) / np.outer(d, d) * s2
     cov = 0.5 * (cov + cov.T)
     # a fault acts from the first step at or after its onset: the model sees the onset only
     # to within its step (the decoupled model's 50 ms), a uniform error of that width
@@ -710,31 +706,6 @@ def fit(problem: Problem, start: Estimate | None = None, decouple: bool = True) 
         n_data=int(n_data),
         information=H,
     )
-
-
-HAC_LAG: int | None = None
-
-
-def _robust_cov(Jd, r, rows_bin, Hi, d, Jp, lag, s2):
-    """Sandwich covariance H^-1 (S + H_prior) H^-1 with S the Newey-West long-run covariance
-    of the data scores per bin (lag ``lag`` bins): residuals that are correlated in time (a
-    structure the model lacks) widen it; white residuals give back H^-1."""
-    n = int(rows_bin.max()) + 1 if rows_bin.size else 0
-    g = Jd * r[:, None]
-    G = np.zeros((n, Jd.shape[1]))
-    np.add.at(G, rows_bin, g)
-    S = G.T @ G
-    for k in range(1, lag + 1):
-        w = 1.0 - k / (lag + 1.0)
-        Gk = G[k:].T @ G[:-k]
-        S += w * (Gk + Gk.T)
-    Hp = Jp.T @ Jp
-    M = (S + Hp) / np.outer(d, d)
-    cov = Hi @ M @ Hi / np.outer(d, d)
-    base = Hi / np.outer(d, d) * s2
-    # never narrower than the Laplace covariance (the sandwich is noisy where it says less)
-    w_, V = np.linalg.eigh(0.5 * (cov + cov.T) - base)
-    return base + (V * np.clip(w_, 0.0, None)) @ V.T
 
 
 def _polish(x, resid, jac, coords: _Coords, steps: int = 3) -> tuple[np.ndarray, np.ndarray]:
