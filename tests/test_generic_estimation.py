@@ -9,6 +9,7 @@ verdict must equal the true plant's (the same necessity for every symptom).
 
 from __future__ import annotations
 
+import json
 import sys
 from dataclasses import replace
 
@@ -504,6 +505,9 @@ def test_a_motor_with_a_third_thermal_node_is_not_explained(motor_log):
         assert max(est.fit.values()) < 1.5, est.fit  # the RMS alone would accept it
         assert not est.adequate and est.structure["T_h"] > est.structure_limit, est.structure
         assert "follow a course in time the model lacks" in est.inadequacy()
+        d = est.to_dict()
+        assert d["structure"]["T_h"] == est.structure["T_h"] and not d["adequate"]
+        json.dumps(d, allow_nan=False)  # strict JSON
 
 
 @pytest.mark.parametrize(
