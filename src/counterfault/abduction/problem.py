@@ -393,9 +393,7 @@ class Estimate:
             "adequate": self.adequate,
             "adequacy_limit": self.adequacy_limit,
             # NaN (a channel under 20 bins) as null: estimate.json is strict JSON
-            "structure": {
-                k: (v if math.isfinite(v) else None) for k, v in self.structure.items()
-            },
+            "structure": {k: (v if math.isfinite(v) else None) for k, v in self.structure.items()},
             "structure_limit": self.structure_limit,
             "bin_width_s": self.bin_width,
             "notes": list(self.notes),
