@@ -274,6 +274,38 @@ def test_verdicts_mixed_over_the_diagnosis(case, cal, fmf1):
     assert json.loads(json.dumps(mx.to_dict()))["verdicts"]
 
 
+def test_the_report_of_verdicts_over_a_diagnosis(case, cal, fmf1, tmp_path):
+    """explain --candidates auto's report.html: the mixed verdicts right after the case, then
+    the diagnosis as its own report shows it; the table's numbers are the Python-formatted
+    probabilities; the page embeds the same JSON as result.json."""
+    import re
+
+    from report_pages import embedded
+
+    from counterfault.diagnosis.mixed import explain_over_diagnosis
+    from counterfault.display.text import fmt_number
+    from counterfault.report.html import write_report
+
+    log = fmf1[1]
+    d = diagnose(case, log, max_faults=1, calibration=cal)
+    mx = explain_over_diagnosis(case, log, diagnosis=d, samples=2)
+    path = write_report(mx, tmp_path / "report.html", case=case, description="<b>x</b>")
+    text = path.read_text()
+    ids = re.findall(r'<section[^>]*id="([^"]+)"', text)
+    assert ids[:3] == ["case", "verdicts", "answer"], ids
+    assert "<b>x</b>" not in text and "&lt;b&gt;x&lt;/b&gt;" in text
+    data = embedded(path)
+    assert data["result"] == json.loads(json.dumps(mx.to_dict()))
+    table = text[text.index('id="mixed-table"') :]
+    for v in mx.verdicts:
+        key = "+".join(v.removed)
+        row = re.search(rf'<tr data-key="{re.escape(key)}">(.*?)</tr>', table).group(1)
+        cells = re.findall(r"<td[^>]*>(.*?)</td>", row)
+        assert cells[2] == fmt_number(v.probability), (key, cells)
+        for h, col in zip(mx.weights, cells[3:], strict=True):
+            assert col == fmt_number(v.per_hypothesis[h][1]), (key, h, cells)
+
+
 def test_cli_explain_candidates_refuses_unknown_faults(tmp_path, fmf1):
     res, _ = fmf1
     traj = tmp_path / "log.parquet"

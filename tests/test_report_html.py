@@ -466,3 +466,29 @@ def test_a_log_not_explained_is_red_and_no_html_and_an_unwritable_report(tmp_pat
     assert r.exit_code == 0, r.output
     assert (tmp_path / "e" / "diagnosis.json").exists()
     assert not (tmp_path / "e" / "report.html").exists()
+
+
+def test_explain_over_the_diagnosis_writes_its_report(diagnosis_out):
+    """``explain --log --candidates auto --out D`` writes report.html beside result.json, the
+    last of its outputs: the mixed verdicts after the case, their probabilities as
+    result.json has them (the diagnosis' folder holds the scenario and the log)."""
+    from typer.testing import CliRunner
+
+    from counterfault.cli import app
+    from counterfault.display.text import fmt_number
+
+    folder = diagnosis_out.parent
+    out = folder / "auto"
+    args = ["explain", str(folder / "short.toml"), "--log", str(folder / "log.parquet")]
+    r = CliRunner().invoke(
+        app, [*args, "--candidates", "auto", "--samples", "2", "--out", str(out)]
+    )
+    assert r.exit_code == 0, r.output
+    d = next(p for p in out.iterdir() if p.is_dir())
+    page = (d / "report.html").read_text()
+    assert r.output.replace("\n", "").endswith(f"wrote {d / 'report.html'}")
+    ids = re.findall(r'<section[^>]*id="([^"]+)"', page)
+    assert ids[:3] == ["case", "verdicts", "answer"], ids
+    result = json.loads((d / "result.json").read_text())
+    rows = _row(page, "mixed-table")
+    assert [c[2] for c in rows] == [fmt_number(v["probability"]) for v in result["verdicts"]]

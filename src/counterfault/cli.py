@@ -382,7 +382,7 @@ def explain(
         elif candidates is not None:
             from counterfault.diagnosis.mixed import explain_auto_cli
 
-            result = explain_auto_cli(
+            result, mx = explain_auto_cli(
                 sc,
                 _read_log(sc, log, columns),
                 healthy_log and _read_log(sc, healthy_log, columns),
@@ -393,6 +393,10 @@ def explain(
             )
             if as_json:
                 print(_dumps(result))
+            if out_dir is not None and pending is not None:
+                path = _inside(out_dir, sc.name) / "report.html"
+                pending.append(lambda: _html_report(mx, path, sc, as_json, log=log))
+            _write_reports(pending or [])
             return
         if log is not None:
             if dt is not None:

@@ -161,8 +161,9 @@ def candidate_scenario(sc: Any, candidates: str) -> Any:
 
 def explain_auto_cli(
     sc: Any, log: Any, healthy_log: Any, samples: int, out_dir: Any, as_json: bool, console: Any
-) -> dict[str, Any]:
-    """``explain --log --candidates auto``: diagnose, mix, print or write (the CLI's part)."""
+) -> tuple[dict[str, Any], MixedExplanation]:
+    """``explain --log --candidates auto``: diagnose, mix, print or write (the CLI's part);
+    the JSON result and the explanation (for the CLI's report.html)."""
     from counterfault.report.tables import to_json
 
     ab = getattr(sc, "abduction", None)
@@ -185,4 +186,4 @@ def explain_auto_cli(
     if not as_json:
         for line in lines:
             console.print(line, highlight=False, markup=False)
-    return result
+    return result, mx

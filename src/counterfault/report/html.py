@@ -323,10 +323,13 @@ def _build(page: _Page, result: Any, case: Any) -> None:
         _study_page(page, result, case)
     elif _is_diagnosis(result):
         _diagnosis_page(page, result, case)
+    elif _is_diagnosis(result, "MixedExplanation", "counterfault.diagnosis.mixed"):
+        _mixed_page(page, result, case)
     else:
         raise TypeError(
             f"write_report: no report for a {type(result).__name__}; it takes an Explanation,"
-            " a LogExplanation, an Estimate, an Attribution, a StudyResult or a Diagnosis"
+            " a LogExplanation, an Estimate, an Attribution, a StudyResult, a Diagnosis or a"
+            " MixedExplanation"
         )
 
 
@@ -338,12 +341,14 @@ def _is_study(result: Any) -> bool:
     return isinstance(result, StudyResult)
 
 
-def _is_diagnosis(result: Any) -> bool:
-    """A :class:`counterfault.diagnosis.diagnose.Diagnosis`, told by its class's name and
-    module: importing it here would make report/ and diagnosis/ import each other
-    (diagnosis.mixed writes JSON with report.tables)."""
+def _is_diagnosis(
+    result: Any, name: str = "Diagnosis", module: str = "counterfault.diagnosis.diagnose"
+) -> bool:
+    """A :class:`counterfault.diagnosis.diagnose.Diagnosis` (or the class ``name`` of
+    ``module``), told by its class's name and module: importing it here would make report/
+    and diagnosis/ import each other (diagnosis.mixed writes JSON with report.tables)."""
     cls = type(result)
-    return cls.__name__ == "Diagnosis" and cls.__module__ == "counterfault.diagnosis.diagnose"
+    return cls.__name__ == name and cls.__module__ == module
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1409,6 +1414,56 @@ def _diagnosis_page(page: _Page, d: Any, case: Any) -> None:
         title=f"Fit of {what}",
         figure_title=f"Measured channels against the fit of {top.label}",
     )
+
+
+def _mixed_page(page: _Page, mx: Any, case: Any) -> None:
+    """``explain --log --candidates auto``: the verdicts mixed over the diagnosis first (after
+    the case), then the diagnosis they are mixed over, as its own report shows it."""
+    from counterfault.display.text import fmt_number
+
+    _diagnosis_page(page, mx.diagnosis, case)
+    d = mx.diagnosis
+    page.kind = "mixed"
+    page.title = f"{d.scenario}: verdicts over the diagnosis of a log"
+    page.result = mx.to_dict()
+    items = []
+    for v in mx.verdicts:
+        p = float(v.probability)
+        cls = "necessary" if p >= 0.5 else "neither"
+        if 0.05 < p < 0.95:
+            cls += " fragile"
+        items.append(
+            {"cls": cls, "fault": "+".join(v.removed), "symptom": v.symptom, "text": v.text}
+        )
+    weights = ", ".join(f"{h} {w:.3f}" for h, w in mx.weights.items())
+    blocks: list[dict[str, Any]] = []
+    blocks.append({"kind": "verdicts", "id": "mixed-verdicts", "items": items})
+    blocks.append(
+        {
+            "kind": "text",
+            "cls": "note",
+            "text": "P(removing the faults prevents the event | log) ="
+            " sum over the hypotheses of P(hypothesis | log) P(verdict | hypothesis); weights:"
+            f" {weights}; posterior left out: {mx.left_out:.3f}. Green: necessary with"
+            " P >= 0.5; red: between 0.05 and 0.95 (not settled by the log)",
+        }
+    )
+    head = ["removed", "symptom", "P over the diagnosis"] + list(mx.weights)
+    rows = []
+    for v in mx.verdicts:
+        per = [
+            fmt_number(v.per_hypothesis[h][1]) if h in v.per_hypothesis else "-" for h in mx.weights
+        ]
+        rows.append(["+".join(v.removed), v.symptom, fmt_number(v.probability)] + per)
+    page.table(
+        blocks,
+        "mixed-table",
+        head,
+        rows,
+        caption="each hypothesis' column: P(verdict | hypothesis) from its own estimate",
+    )
+    section = {"id": "verdicts", "title": "Verdicts over the diagnosis", "blocks": blocks}
+    page.sections.insert(1, section)
 
 
 def _marginals_figure(d: Any) -> dict[str, Any]:
