@@ -292,16 +292,11 @@ class DecoupledModel:
         under these parameters (sum over inputs of (df/dx_m)^2 times the input's power)."""
         rhs, xv, u, power = self._ref
         names = self.problem.plant.state_names
-        f0 = np.asarray(rhs(xv, params, faults, u))
+        d = _derivatives(rhs, names, xv, params, faults, u, power)
         out = {x: 0.0 for _, x in self.pairs}
         for m, pw in power.items():
-            i = names.index(m)
-            h = 1e-6 * max(abs(xv[i]), 1.0)
-            xp = xv.copy()
-            xp[i] += h
-            d = (np.asarray(rhs(xp, params, faults, u)) - f0) / h
             for x in out:
-                out[x] += d[names.index(x)] ** 2 * pw
+                out[x] += d[m][names.index(x)] ** 2 * pw
         return out
 
     def scales(self, world: World) -> dict[str, np.ndarray]:
@@ -401,60 +396,43 @@ def _increment_bins(problem: Problem, bins: Any, pairs, model: DecoupledModel) -
     faults = {f.id: f.magnitude for f in problem.template.faults}
     probe = np.unique(np.linspace(0, n - 1, min(n, 16)).round().astype(int))
     sub_state = {x: s for s, x in pairs}
-    rates = {}
-    bin_of: dict[str, np.ndarray] = {}
-    for s, x in pairs:
-        c = log.channels[s]
-        rates[x] = c.rate
-        k = np.floor((c.t - problem.t0) / B + 1e-9).astype(np.int64)
-        ok = (k >= 0) & (k < n)
-        cnt = np.maximum(np.bincount(k[ok], minlength=n), 1)
-        bin_of[x] = np.bincount(k[ok], c.values[ok], minlength=n) / cnt
-    tmid = problem.t0 + B * (probe + 0.5)
-    dfdx = {x: {m: np.zeros(len(probe)) for m in sub_state} for x in sub_state}
+    # each substituted input's sample variance (sigma^2 + q^2/12) and rate r, and its noise
+    # power integrated over a bin, variance B / r
+    var_of = {x: sig[s] ** 2 + quanta[s] ** 2 / 12.0 for x, s in sub_state.items()}
+    rate = {x: log.channels[s].rate for x, s in sub_state.items()}
+    power = {x: var_of[x] * B / rate[x] for x in sub_state}
     names = plant.state_names
-    for q, b in enumerate(probe):
-        xv = np.zeros(len(names))
-        for i, st in enumerate(names):
-            xv[i] = bin_of[st][b] if st in bin_of else kept_means[st][0, b]
-        u = {}
-        for name in plant.input_names:
-            if name in problem.profiles:
-                u[name] = float(problem.profiles[name](tmid[q]))
+
+    def point(b: int) -> tuple[np.ndarray, dict[str, float]]:
+        """The operating point of bin ``b``: the substituted states' measured bin means (the
+        fitted channels' own), the others the start world's, the inputs at mid-bin."""
+        xv = np.array(
+            [
+                bins.mean[sub_state[st]][b] if st in sub_state else kept_means[st][0, b]
+                for st in names
+            ]
+        )
+        t = problem.t0 + B * (b + 0.5)
+        u = {
+            name: float(problem.profiles[name](t)) if name in problem.profiles else 0.0
+            for name in plant.input_names
+        }
         for ctl, a in zip(model.controllers, plant.actuators, strict=True):
-            u[a] = float(ctl.command(tmid[q]))
-        for name in plant.input_names:
-            u.setdefault(name, 0.0)
-        f0 = np.asarray(rhs(xv, params, faults, u))
+            u[a] = float(ctl.command(t))
+        return xv, u
+
+    dfdx = {x: {m: np.zeros(len(probe)) for m in sub_state} for x in sub_state}
+    for q, b in enumerate(probe):
+        xv, u = point(int(b))
+        d = _derivatives(rhs, names, xv, params, faults, u, sub_state)
         for m in sub_state:
-            i = names.index(m)
-            h = 1e-6 * max(abs(xv[i]), 1.0)
-            xp = xv.copy()
-            xp[i] += h
-            d = (np.asarray(rhs(xp, params, faults, u)) - f0) / h
             for x in sub_state:
-                dfdx[x][m][q] = d[names.index(x)]
+                dfdx[x][m][q] = d[m][names.index(x)]
     # the reference point of the per-world noise scale (run: a world's parameters scale the
     # integrated input noise, e.g. by 1/L; a fixed weight would let the fit shrink its
     # residuals by inflating L)
-    mid = len(probe) // 2
-    xv = np.array(
-        [bin_of[st][probe[mid]] if st in bin_of else kept_means[st][0, probe[mid]] for st in names]
-    )
-    u = {}
-    for name in plant.input_names:
-        if name in problem.profiles:
-            u[name] = float(problem.profiles[name](tmid[mid]))
-    for ctl, a in zip(model.controllers, plant.actuators, strict=True):
-        u[a] = float(ctl.command(tmid[mid]))
-    for name in plant.input_names:
-        u.setdefault(name, 0.0)
-    model._ref = (
-        rhs,
-        xv,
-        u,
-        {m: (sig[sm] ** 2 + quanta[sm] ** 2 / 12.0) * B / rates[m] for m, sm in sub_state.items()},
-    )
+    xv, u = point(int(probe[len(probe) // 2]))
+    model._ref = (rhs, xv, u, power)
     model._ref_power = model._noise_power(params, faults)
     for x, s in sub_state.items():
         c = log.channels[s]
@@ -465,12 +443,25 @@ def _increment_bins(problem: Problem, bins: Any, pairs, model: DecoupledModel) -
         use[s] = near[:-1] & near[1:]
         edge = 2.0 * (sig[s] ** 2 + quanta[s] ** 2 / 12.0)
         var = np.zeros(n)
-        for m, sm in sub_state.items():
-            coef = np.interp(np.arange(n), probe, dfdx[x][m])
-            var += coef**2 * (sig[sm] ** 2 + quanta[sm] ** 2 / 12.0) * B / rates[m]
+        for m in sub_state:
+            var += np.interp(np.arange(n), probe, dfdx[x][m]) ** 2 * var_of[m] * B / rate[m]
         se[s] = np.sqrt(np.maximum(var + edge, 1e-300))
         model._split[s] = (edge, var)
     return replace(bins, mean=mean, sig=se, use=use)
+
+
+def _derivatives(rhs, names, xv, params, faults, u, wrt) -> dict[str, np.ndarray]:
+    """Per state ``m`` in ``wrt``, the derivative of the right-hand side (every state's
+    equation) with respect to ``m`` at ``xv`` (forward difference, step 1e-6 relative)."""
+    f0 = np.asarray(rhs(xv, params, faults, u))
+    out = {}
+    for m in wrt:
+        i = names.index(m)
+        h = 1e-6 * max(abs(xv[i]), 1.0)
+        xp = xv.copy()
+        xp[i] += h
+        out[m] = (np.asarray(rhs(xp, params, faults, u)) - f0) / h
+    return out
 
 
 def check_log_rate(problem: Problem, pairs: Sequence[tuple[str, str]]) -> None:
