@@ -254,12 +254,17 @@ def test_cli_diagnose_writes_json_and_refuses_bad_input(tmp_path, fmf1):
     assert f"threshold {d['detection']['threshold']:.4g}" in r.output
 
 
-def test_verdicts_mixed_over_the_diagnosis(case, cal, fmf1):
+@pytest.fixture(scope="module")
+def mixed(case, cal, fmf1):
+    """The verdicts mixed over the diagnosis of the FMF1 log (single faults, 2 samples)."""
     from counterfault.diagnosis.mixed import explain_over_diagnosis
 
-    log = fmf1[1]
-    d = diagnose(case, log, max_faults=1, calibration=cal)
-    mx = explain_over_diagnosis(case, log, diagnosis=d, samples=2)
+    d = diagnose(case, fmf1[1], max_faults=1, calibration=cal)
+    return d, explain_over_diagnosis(case, fmf1[1], diagnosis=d, samples=2)
+
+
+def test_verdicts_mixed_over_the_diagnosis(case, mixed):
+    d, mx = mixed
     assert abs(sum(mx.weights.values()) - 1.0) < 1e-9 and mx.left_out < 0.05
     assert set(mx.weights) <= {"+".join(H) or "healthy" for H in d.credible_set}
     keys = {(v.removed, v.symptom) for v in mx.verdicts}
@@ -274,7 +279,7 @@ def test_verdicts_mixed_over_the_diagnosis(case, cal, fmf1):
     assert json.loads(json.dumps(mx.to_dict()))["verdicts"]
 
 
-def test_the_report_of_verdicts_over_a_diagnosis(case, cal, fmf1, tmp_path):
+def test_the_report_of_verdicts_over_a_diagnosis(case, mixed, tmp_path):
     """explain --candidates auto's report.html: the mixed verdicts right after the case, then
     the diagnosis as its own report shows it; the table's numbers are the Python-formatted
     probabilities; the page embeds the same JSON as result.json."""
@@ -282,13 +287,10 @@ def test_the_report_of_verdicts_over_a_diagnosis(case, cal, fmf1, tmp_path):
 
     from report_pages import embedded
 
-    from counterfault.diagnosis.mixed import explain_over_diagnosis
     from counterfault.display.text import fmt_number
     from counterfault.report.html import write_report
 
-    log = fmf1[1]
-    d = diagnose(case, log, max_faults=1, calibration=cal)
-    mx = explain_over_diagnosis(case, log, diagnosis=d, samples=2)
+    _, mx = mixed
     path = write_report(mx, tmp_path / "report.html", case=case, description="<b>x</b>")
     text = path.read_text()
     ids = re.findall(r'<section[^>]*id="([^"]+)"', text)

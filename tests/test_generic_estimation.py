@@ -27,19 +27,25 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 
-def truth_log(case, rate: float) -> Log:
-    """The log of the case's factual world, recorded at ``rate`` [Hz]."""
+def truth_run(case, rate: float, plant=None, world=None, nominal=None):
+    """The simulation of the case's factual world (or ``world`` of ``plant``, the true plant
+    of an out-of-model test) recorded at ``rate`` [Hz], and its log."""
     res = simulate(
-        case.plant,
-        [case.factual],
+        case.plant if plant is None else plant,
+        [case.factual if world is None else world],
         controller=case.controller,
         exogenous=case.exogenous,
         options=replace(case.options, record_rate=rate),
         sensors=case.sensors,
         seeds=(case.seed,),
-        nominal=case.nominal,
+        nominal=case.nominal if nominal is None else nominal,
     )
-    return Log.from_result(res, 0)
+    return res, Log.from_result(res, 0)
+
+
+def truth_log(case, rate: float) -> Log:
+    """The log of the case's factual world, recorded at ``rate`` [Hz]."""
+    return truth_run(case, rate)[1]
 
 
 def tank_case(faults: list[dict], name: str = "tank-test"):
@@ -277,17 +283,7 @@ def test_given_no_onset_then_the_onsets_are_estimated_with_their_sd(tank):
 def motor_log():
     """The 1200 s overheating log at 1 kHz, with the true T_w in 1 s bins."""
     case = load_scenario("overheating").case()
-    res = simulate(
-        case.plant,
-        [case.factual],
-        controller=case.controller,
-        exogenous=case.exogenous,
-        options=replace(case.options, record_rate=1000.0),
-        sensors=case.sensors,
-        seeds=(case.seed,),
-        nominal=case.nominal,
-    )
-    log = Log.from_result(res, 0)
+    res, log = truth_run(case, 1000.0)
     k = np.floor(res.time + 1e-9).astype(np.int64)
     n = int(round(case.options.duration))
     ok = k < n
@@ -391,17 +387,7 @@ def test_the_scenario_chooses_the_estimator_and_a_bad_choice_is_refused(tmp_path
     (tmp_path / "replay.toml").write_text(text + '\n[abduction]\nmethod = "replay"\n')
     (tmp_path / "reduced.toml").write_text(text + '\n[abduction]\nmethod = "reduced"\n')
     case = load_scenario(tmp_path / "replay.toml").case()
-    res = simulate(
-        case.plant,
-        [case.factual],
-        controller=case.controller,
-        exogenous=case.exogenous,
-        options=replace(case.options, record_rate=100.0),
-        sensors=case.sensors,
-        seeds=(case.seed,),
-        nominal=case.nominal,
-    )
-    log = Log.from_result(res, 0)
+    res, log = truth_run(case, 100.0)
     est = cf.abduce(tmp_path / "replay.toml", log)
     assert est.method == "generic" and est.adequate
     assert not any(n.startswith("decoupled") for n in est.notes)
@@ -489,17 +475,7 @@ def test_a_motor_with_a_third_thermal_node_is_not_explained(motor_log):
         stiff_probes=probes,
     )
     world = replace(case.factual, parameters={**dict(case.factual.parameters), **extra})
-    res = simulate(
-        P3,
-        [world],
-        controller=case.controller,
-        exogenous=case.exogenous,
-        options=replace(case.options, record_rate=1000.0),
-        sensors=case.sensors,
-        seeds=(case.seed,),
-        nominal={**dict(case.nominal), **extra},
-    )
-    log = Log.from_result(res, 0)
+    _, log = truth_run(case, 1000.0, P3, world, {**dict(case.nominal), **extra})
     for method in ("reduced", "generic"):
         est = abduce(case, log, method=method)
         assert max(est.fit.values()) < 1.5, est.fit  # the RMS alone would accept it
