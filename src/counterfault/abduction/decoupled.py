@@ -313,10 +313,6 @@ class DecoupledModel:
             out[s] = np.sqrt((var + edge) / np.maximum(var * ratio + edge, 1e-300))
         return out
 
-    @property
-    def rate(self) -> float:
-        return 1.0 / self.bins.B
-
     def run(self, worlds: Sequence[World], extra: Sequence[str] = ()) -> dict[str, np.ndarray]:
         from counterfault.sim.engine import SimOptions, simulate
 
