@@ -713,7 +713,11 @@ def _three_tank(args, rng, seeds, progress) -> dict:
     data.setdefault("analysis", {})["removals"] = "each_candidate"
     case = parse_scenario(data).case()
     cands, _, _ = _estimable(case, "auto")
-    tank_iso = analyse_case(case, count_mso=False)
+    mid = 0.5 * args.tank_duration
+    # the sizes with priors depend on the onset (a fault from the start is a healthy parameter
+    # to the estimator; from mid-log its onset sets it apart): measured at the middle of the
+    # window the onsets are drawn from
+    tank_iso = analyse_case(case, count_mso=False, onsets=mid)
     q = tank_iso.quantitative
     cal = calibrate(case, calibration_logs_n=3, rate=10.0, calibration_cache=args.calibration_cache)
     recs = []

@@ -252,10 +252,13 @@ def analyse_case(
     detection: float = 0.99,
     steps: Mapping[str, float] | None = None,
     count_mso: bool = True,
+    priors: Mapping[str, float] | None = None,
+    onsets: float | Mapping[str, float] | None = None,
     progress: Any = None,
 ) -> IsolabilityResult:
     """The structural part for ``case``'s plant and sensors, and the quantitative part for its
-    experiment (:func:`counterfault.diagnosis.quantitative.analyse`)."""
+    experiment (:func:`counterfault.diagnosis.quantitative.analyse`, with its ``priors`` and
+    ``onsets``)."""
     from dataclasses import replace
 
     from counterfault.diagnosis.quantitative import analyse
@@ -269,6 +272,8 @@ def analyse_case(
         detection=detection,
         steps=steps,
         structural_classes=res.classes,
+        priors=priors,
+        onsets=onsets,
         progress=progress,
     )
     notes = list(res.notes)

@@ -11,11 +11,23 @@ by ``min_b ||S_i a - S_j b||``: relative to ``||S_i a||`` this is ``sin`` of the
 the signatures, so telling fi from fj needs a size ``1 / sin`` times fi's minimum detectable
 size.
 
-How the signatures are measured (one engine call): the experiment's healthy world and one
-world per fault with a small magnitude (``step``), all sharing the scenario's inputs,
-controller and noise stream, are stepped together; the difference of each sensor's signal (the
-true value the sensor reads, so the encoder's quantum does not turn a 1e-6 rad difference into
-a random 6e-3 rad one) divided by the step is the sensitivity.  The controlled sensor's
+The healthy parameters are not known to a diagnosis without a healthy reference log: it fits
+them within their priors (nominal +- tolerance).  With ``P`` the priors' precision and ``I`` the
+Fisher information of faults (f) and uncertain parameters (n), a fault's information is the
+Schur complement ``I_ff - I_fn (I_nn + P)^-1 I_nf``; its minimum detectable size is taken from
+that (``FaultSignature.mds``), the noise floor with every parameter known beside it
+(``mds_known``).  A fault that a parameter mimics exactly (the motor's FEF4 enters only as
+``k - FEF4``) is then detected only beyond ``sqrt(lambda)`` prior sd of that parameter.
+
+How the signatures are measured: the experiment's healthy world and, per fault and per
+uncertain parameter, worlds at one and two small steps (``step``, ``2 step``: a second-order
+one-sided difference, since faults are often >= 0; a first-order one leaves an error of 1e-3
+of the signature, far above what remains of a fault that a parameter mimics), all sharing the
+scenario's inputs, controller and noise stream, are stepped together (in engine calls of
+:data:`CHUNK_WORLDS` worlds for memory, each with the healthy world again, checked to be the
+same bits); the difference of each sensor's signal (the true value the sensor reads, so the
+encoder's quantum does not turn a 1e-6 rad difference into a random 6e-3 rad one) divided by
+the step is the sensitivity.  The controlled sensor's
 quantisation is switched off in this run for the same reason; it enters the noise instead
 (``sigma_eff^2 = sigma^2 + quantum^2 / 12``).  Channels are averaged over bins of
 ``bin_seconds`` (default 1 s, as the estimator fits bin means); a bin mean of a sensor with
@@ -32,7 +44,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import Any
 
@@ -49,6 +61,8 @@ STEP_FRACTION = 1e-3
 WEAK_FACTOR = 10.0
 #: Memory the records of the sensitivity run may take [bytes].
 MEMORY_BUDGET = 256e6
+#: Worlds per engine call of the sensitivity run (the memory budget sets its record rate).
+CHUNK_WORLDS = 12
 #: A modulating signal whose bin means vary by less than this (std / mean) counts as constant.
 CONSTANT_SPREAD = 0.05
 
@@ -90,9 +104,13 @@ def fault_step(plant: Plant, fault: str, parameters: Mapping[str, float]) -> tup
 @dataclass(frozen=True)
 class FaultSignature:
     """One fault's whitened signature: ``norm`` = ||S_i|| [1/fault unit], ``mds`` the minimum
-    detectable size [fault unit] (inf when it leaves no trace), ``mds_relative`` the same as a
+    detectable size [fault unit] with the healthy parameters uncertain within their priors
+    (inf when it leaves no trace or the priors absorb it), ``mds_relative`` the same as a
     fraction of the parameter it is relative to (None if none), ``channels`` the share of
-    ||S_i||^2 each channel carries, ``step`` the finite-difference magnitude used."""
+    ||S_i||^2 each channel carries, ``step`` the finite-difference magnitude used,
+    ``mds_known`` the noise floor (every parameter known exactly; equal to ``mds`` when no
+    parameter is uncertain), ``nuisance`` the share of ||S_i||^2 the uncertain parameters
+    can explain (0: none, 1: all)."""
 
     fault: str
     unit: str
@@ -101,11 +119,17 @@ class FaultSignature:
     mds: float
     mds_relative: float | None
     channels: Mapping[str, float]
+    mds_known: float = math.nan
+    nuisance: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "channels", MappingProxyType(dict(self.channels)))
         if not self.step > 0 or not self.norm >= 0:
             raise ValueError(f"fault {self.fault}: step must be > 0 and norm >= 0")
+        if math.isnan(self.mds_known):
+            object.__setattr__(self, "mds_known", self.mds)
+        if not 0.0 <= self.nuisance <= 1.0:
+            raise ValueError(f"fault {self.fault}: nuisance share must be in [0, 1]")
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -114,6 +138,8 @@ class FaultSignature:
             "signature_norm": self.norm,
             "min_detectable_size": self.mds,
             "min_detectable_relative": self.mds_relative,
+            "min_detectable_size_known_parameters": self.mds_known,
+            "nuisance_share": self.nuisance,
             "channel_shares": dict(self.channels),
         }
 
@@ -124,7 +150,10 @@ class PairDistinguishability:
     other fault's size is free in sign), ``relative`` = min_b ||S_a x - S_b y|| / ||S_a x|| =
     sin of the angle, ``size_a`` / ``size_b`` the size [fault unit] from which each is told
     from the other, ``distinguishable`` (within :data:`WEAK_FACTOR` of the minimum detectable
-    size), ``reason`` in words when not."""
+    size), ``reason`` in words when not: what the data tell, every parameter known.
+    ``cos_priors`` is the angle once the uncertain parameters have explained what they can
+    (the metric of the sizes with priors): faults beyond the priors' reach may be told apart
+    by the priors where the data alone cannot (FMF1 and FMF2 at one speed)."""
 
     a: str
     b: str
@@ -134,6 +163,7 @@ class PairDistinguishability:
     size_b: float
     distinguishable: bool
     reason: str = ""
+    cos_priors: float = math.nan
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -143,6 +173,7 @@ class PairDistinguishability:
             "isolation_size": {self.a: self.size_a, self.b: self.size_b},
             "distinguishable": self.distinguishable,
             "reason": self.reason,
+            "cos_angle_with_priors": self.cos_priors,
         }
 
 
@@ -152,8 +183,11 @@ class QuantitativeIsolability:
 
     ``duration`` [s], ``bin_seconds`` [s], ``record_rate`` [Hz] of the sensitivity run;
     ``false_alarm`` and ``detection`` the design probabilities and ``lam`` their lambda;
-    ``sigma`` the effective noise per channel [sensor unit]; ``faults`` one signature each;
-    ``pairs`` every pair once; ``notes`` what the numbers rest on.
+    ``sigma`` the effective noise per channel [sensor unit]; ``faults`` one signature each
+    (``onsets`` when each begins [s]);
+    ``pairs`` every pair once; ``notes`` what the numbers rest on; ``priors`` the uncertain
+    healthy parameters and the relative half-width of each one's uniform prior (the
+    estimator's), which the sizes and the distinguishability carry.
     """
 
     scenario: str
@@ -169,9 +203,13 @@ class QuantitativeIsolability:
     pairs: tuple[PairDistinguishability, ...]
     notes: tuple[str, ...] = ()
     weak_factor: float = WEAK_FACTOR
+    priors: Mapping[str, float] = field(default_factory=dict)
+    onsets: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "sigma", MappingProxyType(dict(self.sigma)))
+        object.__setattr__(self, "priors", MappingProxyType(dict(self.priors)))
+        object.__setattr__(self, "onsets", MappingProxyType(dict(self.onsets)))
         for what in ("channels", "faults", "pairs", "notes"):
             object.__setattr__(self, what, tuple(getattr(self, what)))
 
@@ -199,6 +237,8 @@ class QuantitativeIsolability:
             "weak_factor": self.weak_factor,
             "channels": list(self.channels),
             "sigma": dict(self.sigma),
+            "priors": dict(self.priors),
+            "onsets": dict(self.onsets),
             "faults": {s.fault: s.to_dict() for s in self.faults},
             "pairs": [p.to_dict() for p in self.pairs],
             "notes": list(self.notes),
@@ -256,13 +296,27 @@ def analyse(
     steps: Mapping[str, float] | None = None,
     structural_classes: Sequence[Sequence[str]] = (),
     memory_budget: float = MEMORY_BUDGET,
+    priors: Mapping[str, float] | None = None,
+    onsets: float | Mapping[str, float] | None = None,
     progress: Any = None,
 ) -> QuantitativeIsolability:
     """The quantitative isolability of ``case``'s experiment (its reference, load, ambient,
     controller, sensors and duration), measured at the healthy plant with the case's
     parameters.  ``sensors`` default to all of the plant's; ``faults`` to all of its faults;
     ``steps`` override the finite-difference magnitudes [fault unit]; ``structural_classes``
-    (from the structural part) give the reason for pairs that structure already merges."""
+    (from the structural part) give the reason for pairs that structure already merges.
+
+    ``priors`` maps the uncertain healthy parameters to the relative half-width of their
+    uniform priors (default: the plant's estimation priors, what a diagnosis without a healthy
+    reference log fits; ``{}`` takes every parameter as known, the noise floor).  Each one's
+    sensitivity is measured in the same engine call; a fault's information is what remains
+    after those parameters, weighted by their priors (Gaussian, sd = half-width / sqrt(3)),
+    explain what they can: ``I_ff - I_fn (I_nn + P)^-1 I_nf``.
+
+    ``onsets`` [s]: when each fault begins (one time for all, or per fault); default the
+    case's own start for a fault the scenario lists, else the start of the run.  A fault that
+    begins mid-run is told from a healthy parameter by its onset, so its size with priors can
+    be far below that of the same fault present throughout."""
     from counterfault.responsibility.analysis import simulate_comparison
 
     plant = case.plant
@@ -280,6 +334,22 @@ def analyse(
     bad = [f for f in flist if f not in plant.fault_ids]
     if bad or not flist:
         raise QuantitativeError(f"faults: {bad} are not faults of {plant.name}: {plant.fault_ids}")
+    starts = {f.id: f.start for f in case.factual.faults}
+    if isinstance(onsets, (int, float)) and not isinstance(onsets, bool):
+        starts.update({f: float(onsets) for f in flist})
+    elif onsets is not None:
+        bad = [f for f in onsets if f not in flist]
+        if bad:
+            raise QuantitativeError(f"onsets: {bad} are not analysed faults {flist}")
+        starts.update({f: float(v) for f, v in onsets.items()})
+    t_end = case.options.t0 + case.options.duration
+    starts = {f: starts.get(f, case.options.t0) for f in flist}
+    for f, t in starts.items():
+        if not (math.isfinite(t) and case.options.t0 <= t < t_end):
+            raise QuantitativeError(
+                f"onsets.{f} must be a time within the run [{case.options.t0:g}, {t_end:g}) s,"
+                f" got {t!r}"
+            )
     steps = dict(steps or {})
     bad = [f for f in steps if f not in flist]
     if bad:
@@ -313,6 +383,19 @@ def analyse(
                 )
     healthy = case.factual.without([f.id for f in case.factual.faults], name="healthy")
     healthy = replace(healthy, removed=())
+    if priors is None:
+        priors = plant.estimation.tolerances(plant) if plant.estimation is not None else {}
+    nuisance: dict[str, float] = {}  # parameter -> prior sd [its unit]
+    for pname, tol in dict(priors).items():
+        if pname not in plant.parameter_names:
+            raise QuantitativeError(f"priors: {pname!r} is not a parameter of {plant.name}")
+        if isinstance(tol, bool) or not (isinstance(tol, (int, float)) and 0.0 <= tol < 1.0):
+            raise QuantitativeError(
+                f"priors.{pname} must be a relative half-width in [0, 1), got {tol!r}"
+            )
+        sd = abs(float(healthy.parameters[pname])) * float(tol) / math.sqrt(3.0)
+        if sd > 0:
+            nuisance[pname] = sd
     worlds = [healthy]
     used_steps: dict[str, float] = {}
     for f in flist:
@@ -323,11 +406,23 @@ def analyse(
         else:
             h, _ = fault_step(plant, f, healthy.parameters)
         used_steps[f] = h
-        worlds.append(replace(healthy, name=f"step:{f}", faults=(Fault(f, h),)))
-    # records: at most the fastest used sensor's rate, within the memory budget
+        # two steps (h, 2h): a second-order one-sided difference (faults are often >= 0); a
+        # fault that a parameter mimics leaves a remainder far below the first order's error
+        for m in (1, 2):
+            fault = Fault(f, m * h, start=starts[f])
+            worlds.append(replace(healthy, name=f"step{m}:{f}", faults=(fault,)))
+    p_steps = {pn: STEP_FRACTION * abs(float(healthy.parameters[pn])) for pn in nuisance}
+    for pn, h in p_steps.items():
+        for m in (1, 2):
+            pars = dict(healthy.parameters)
+            pars[pn] = pars[pn] + m * h
+            worlds.append(replace(healthy, name=f"param{m}:{pn}", parameters=pars))
+    # records: at most the fastest used sensor's rate, within the memory budget for a chunk of
+    # worlds (the chunks share the case's seed, so their noise)
     n_channels = len(plant.state_names) + len(plant.actuators) + len(plant.sensors)
     fastest = max(plant.sensor(s).rate for s in used)
-    afford = memory_budget / (len(worlds) * n_channels * 8.0 * duration)
+    chunk = min(len(worlds), CHUNK_WORLDS)
+    afford = memory_budget / (chunk * n_channels * 8.0 * duration)
     rate = min(fastest, afford)
     n_steps = max(1, math.ceil(1.0 / (rate * dt) - 1e-9))
     rate = 1.0 / (n_steps * dt)
@@ -344,9 +439,8 @@ def analyse(
     opts = replace(opts0, record_rate=rate)
     # the case's own simulation path (its symptom reductions too: the same compiled kernel as
     # explain() and the studies, so no compile of its own)
-    res = simulate_comparison(
-        replace(case, sensors=sens_cfg), worlds, options=opts, progress=progress
-    )
+    run_case = replace(case, sensors=sens_cfg)
+    res = simulate_comparison(run_case, worlds[:chunk], options=opts, progress=progress)
     nb = math.ceil(duration / bin_seconds - 1e-9)
     edges = opts.t0 + bin_seconds * np.arange(nb + 1)
     edges[-1] = min(edges[-1], opts.t0 + duration)
@@ -389,20 +483,44 @@ def analyse(
     if not channels:
         raise QuantitativeError("none of the sensors reads a signal that a fault can move")
     # worlds x channels x bins
-    means = _bin_means(res.time, res.records, range(len(worlds)), rows, opts.t0, bin_seconds, nb)
+    parts = [_bin_means(res.time, res.records, range(chunk), rows, opts.t0, bin_seconds, nb)]
+    for k in range(chunk, len(worlds), chunk - 1):
+        # each later chunk with the healthy world again: its bits must equal the first's
+        more = simulate_comparison(run_case, [healthy, *worlds[k : k + chunk - 1]], options=opts)
+        m = _bin_means(more.time, more.records, range(1 + len(worlds[k : k + chunk - 1])), rows,
+                       opts.t0, bin_seconds, nb)  # fmt: skip
+        if not np.array_equal(m[0], parts[0][0]):
+            raise QuantitativeError(
+                "the sensitivity run's chunks do not share their noise (the healthy world"
+                " differs between engine calls); raise memory_budget to run them in one"
+            )
+        parts.append(m[1:])
+    means = np.concatenate(parts)
     if np.isnan(means).any():
         raise QuantitativeError("a bin holds no recorded sample; use longer bins")
     n_per = np.array(n_per_rows)
     weight = np.sqrt(n_per) / np.array(sigma_rows)[:, None]
-    S = np.stack(
-        [((means[k + 1] - means[0]) / used_steps[f]) * weight for k, f in enumerate(flist)]
-    )  # faults x channels x bins
+
+    def derivative(k: int, h: float) -> np.ndarray:
+        # f'(0) = (4 (f(h) - f(0)) - (f(2h) - f(0))) / (2 h) + O(h^2)
+        d1, d2 = means[1 + 2 * k] - means[0], means[2 + 2 * k] - means[0]
+        return (4.0 * d1 - d2) / (2.0 * h) * weight
+
+    S = np.stack([derivative(k, used_steps[f]) for k, f in enumerate(flist)])
+    # faults x channels x bins
     flat = S.reshape(len(flist), -1)
     norms = np.sqrt(np.sum(flat**2, axis=1))
+    nuis = [derivative(len(flist) + k, p_steps[pn]) * nuisance[pn] for k, pn in enumerate(nuisance)]
+    gram, explained = _effective_gram(
+        flat, np.stack(nuis).reshape(len(nuis), -1) if nuis else np.zeros((0, flat.shape[1]))
+    )
     sigs = []
     for k, f in enumerate(flist):
         fd = plant.fault(f)
-        mds = math.sqrt(lam) / norms[k] if norms[k] > 0 else math.inf
+        known = float(math.sqrt(lam) / norms[k]) if norms[k] > 0 else math.inf
+        mds = float(math.sqrt(lam / gram[k, k])) if gram[k, k] > 0 else math.inf
+        if not nuisance:
+            mds = known
         rel = None
         if fd.relative_to:
             base = abs(float(healthy.parameters[fd.relative_to]))
@@ -412,7 +530,12 @@ def analyse(
             c: float(np.sum(S[k, ci] ** 2) / tot) if tot > 0 else 0.0
             for ci, c in enumerate(channels)
         }
-        sigs.append(FaultSignature(f, fd.unit, used_steps[f], float(norms[k]), mds, rel, shares))
+        sigs.append(
+            FaultSignature(
+                f, fd.unit, used_steps[f], float(norms[k]), mds, rel, shares, known,
+                float(explained[k]),
+            )
+        )  # fmt: skip
     # pairs
     states = list(plant.state_names)
     state_rows = [res.channels.index(s) for s in states]
@@ -433,30 +556,52 @@ def analyse(
                 sin = math.sqrt(max(0.0, 1.0 - cos * cos))
             else:
                 cos, sin = math.nan, 0.0
-            size_a = sigs[i].mds / sin if sin > 0 else math.inf
-            size_b = sigs[j].mds / sin if sin > 0 else math.inf
+            cos_p = math.nan
+            if gram[i, i] > 0 and gram[j, j] > 0:
+                cos_p = float(min(1.0, abs(gram[i, j]) / math.sqrt(gram[i, i] * gram[j, j])))
+            size_a = sigs[i].mds_known / sin if sin > 0 else math.inf
+            size_b = sigs[j].mds_known / sin if sin > 0 else math.inf
             ok = sin > 1.0 / WEAK_FACTOR and math.isfinite(size_a) and math.isfinite(size_b)
             reason = ""
             if not ok:
                 reason = _pair_reason(
                     plant, a, b, norms[i], norms[j], cos, sin, struct_of, spread, level
                 )
-            pairs.append(PairDistinguishability(a, b, cos, sin, size_a, size_b, ok, reason))
+            pairs.append(
+                PairDistinguishability(a, b, cos, sin, size_a, size_b, ok, reason, cos_p)
+            )
+    late = {f: t for f, t in starts.items() if t > case.options.t0}
+    if late:
+        notes.append(
+            "onsets: " + ", ".join(f"{f} from {t:g} s" for f, t in late.items())
+            + "; every other fault from the start of the run"
+        )
     notes.append(
-        f"signatures: finite differences of one engine run ({len(worlds)} worlds: healthy and one"
-        f" per fault at the step magnitudes, shared inputs and noise, seed {case.seed}), bin means"
-        f" over {bin_seconds:g} s from records at {rate:.4g} Hz"
+        f"signatures: second-order finite differences ({len(worlds)} worlds: healthy and two"
+        f" per fault and per uncertain parameter, at one and two step magnitudes; shared inputs"
+        f" and noise, seed {case.seed}; {1 + len(range(chunk, len(worlds), chunk - 1))}"
+        f" engine call(s)), bin means over {bin_seconds:g} s from records at {rate:.4g} Hz"
     )
     if ctl.quantum > 0 and ctl.name in used:
         notes.append(
             f"sensor {ctl.name}: its quantum {ctl.quantum:.3g} {ctl.unit} is counted as noise"
             " (quantum/sqrt(12)) and switched off in the sensitivity run"
         )
-    notes.append(
-        "the sizes are the noise floor: the healthy plant known exactly (the scenario's"
-        " parameters), no model error; a fault that moves a parameter with a prior spread is"
-        " only told from that spread well above these sizes"
-    )
+    if nuisance:
+        absorbed = [s.fault for s in sigs if math.isinf(s.mds) and math.isfinite(s.mds_known)]
+        notes.append(
+            f"the sizes carry {len(nuisance)} uncertain healthy parameters"
+            f" ({', '.join(nuisance)}) within their priors (nominal +- tolerance, uniform; the"
+            " estimator's), fitted alongside the fault: a fault that a parameter's spread can"
+            " mimic is seen only beyond it; `mds_known` (min_detectable_size_known_parameters)"
+            " is the noise floor with every parameter known, e.g. after a healthy reference log"
+            + (f"; {', '.join(absorbed)}: absorbed by the priors" if absorbed else "")
+        )
+    else:
+        notes.append(
+            "the sizes are the noise floor: the healthy plant known exactly (the scenario's"
+            " parameters), no model error"
+        )
     notes.append(
         "closed loop: the actuator command moves with the fault and counts as a channel of its"
         " own with independent noise (as in an equation-error fit of bin means), which is not"
@@ -475,7 +620,31 @@ def analyse(
         faults=tuple(sigs),
         pairs=tuple(pairs),
         notes=tuple(notes),
+        priors={pn: float(dict(priors)[pn]) for pn in nuisance},
+        onsets=starts,
     )
+
+
+def _effective_gram(faults: np.ndarray, nuisance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The faults' Fisher information with the nuisance parameters marginalised.
+
+    ``faults`` (n_f x m) are the whitened signatures per unit of each fault, ``nuisance``
+    (n_p x m) the whitened signatures per prior sd of each uncertain parameter (so their prior
+    precision is the identity): the Schur complement ``F F^T - F N^T (N N^T + I)^-1 N F^T``,
+    and per fault the share of ``||F_i||^2`` the parameters explain.  Solved through an SVD of
+    ``N`` (the parameters' signatures are often nearly collinear)."""
+    g = faults @ faults.T
+    if nuisance.shape[0] == 0:
+        return g, np.zeros(faults.shape[0])
+    u, sv, _ = np.linalg.svd(nuisance.T, full_matrices=False)  # m x p, p
+    proj = faults @ u  # n_f x p
+    w = sv**2 / (sv**2 + 1.0)
+    g_eff = g - (proj * w) @ proj.T
+    g_eff = 0.5 * (g_eff + g_eff.T)
+    diag = np.diag(g)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share = np.where(diag > 0, 1.0 - np.diag(g_eff) / diag, 0.0)
+    return g_eff, np.clip(share, 0.0, 1.0)
 
 
 def _pair_reason(

@@ -83,14 +83,15 @@ def markdown(res: IsolabilityResult) -> str:
             f" {100 * q.detection:g} % detection, lambda = {q.lam:.2f}; {q.duration:g} s,"
             f" bins of {q.bin_seconds:g} s):",
             "",
-            "| fault | min. detectable size | relative | main channel |",
-            "|---|---|---|---|",
+            "| fault | min. detectable size | relative | parameters known | main channel |",
+            "|---|---|---|---|---|",
         ]
         for s in q.faults:
             main = max(s.channels, key=s.channels.get) if s.norm > 0 else "-"
             share = f" ({100 * s.channels[main]:.0f} %)" if s.norm > 0 else ""
             lines.append(
-                f"| {s.fault} | {_num(s.mds, s.unit)} | {_num(s.mds_relative)} | {main}{share} |"
+                f"| {s.fault} | {_num(s.mds, s.unit)} | {_num(s.mds_relative)} |"
+                f" {_num(s.mds_known, s.unit)} | {main}{share} |"
             )
         bad = [p for p in q.pairs if not p.distinguishable]
         lines += ["", f"Pairs not distinguishable in this experiment ({len(bad)}):", ""]
@@ -141,11 +142,13 @@ def render(res: IsolabilityResult, console: Console) -> None:
             title=f"minimum detectable size ({100 * q.false_alarm:g} % false alarms,"
             f" {100 * q.detection:g} % detection), {q.duration:g} s, {q.bin_seconds:g} s bins"
         )
-        for c in ("fault", "size", "relative", "main channel"):
+        for c in ("fault", "size", "relative", "parameters known", "main channel"):
             t.add_column(c)
         for s in q.faults:
             main = max(s.channels, key=s.channels.get) if s.norm > 0 else "-"
-            t.add_row(s.fault, _num(s.mds, s.unit), _num(s.mds_relative), main)
+            t.add_row(
+                s.fault, _num(s.mds, s.unit), _num(s.mds_relative), _num(s.mds_known, s.unit), main
+            )
         console.print(t)
         bad = [p for p in q.pairs if not p.distinguishable]
         console.print(f"pairs not distinguishable in this experiment: {len(bad)}", markup=False)
