@@ -381,3 +381,47 @@ def test_cli_explain_with_an_explicit_candidate_set(tmp_path, fmf1):
     )
     assert r.exit_code == 0, r.output
     assert list(json.loads(r.stdout)["abduction"]["faults"]) == ["FMF1"]
+
+
+def test_the_tempering_of_a_protocol_is_its_threshold_over_the_regular_bound(case, cal):
+    from scipy.stats import chi2
+
+    bound = chi2.ppf(1.0 - cal.false_alarm / len(cal.alternatives), 1)
+    assert cal.wilks_bound == pytest.approx(bound, rel=1e-12)
+    assert cal.threshold >= bound  # never below it, so the tempering is at least 1
+    assert cal.tempering == pytest.approx(cal.threshold / bound, rel=1e-12)
+    assert replace(cal, threshold=10.0 * bound).tempering == pytest.approx(10.0, rel=1e-12)
+
+
+def test_at_one_speed_and_one_load_a_healthy_log_stays_healthy_under_the_tempering(case, cal):
+    # 2000 rpm and 120 mNm throughout, the healthy parameters drawn inside the +-25 % prior
+    # (drawn once, written out): the reduced model's healthy fit leaves chi-square that FEF4 +
+    # FMF2 take (GLR 123 against the load-step protocol's regular 9.9), the detection test is
+    # not fooled (this protocol's healthy logs set its threshold, 187 over 20 logs in the
+    # harness), and the posterior must not be either: tempered by threshold / bound, healthy
+    sc = _short().model_copy(update={"load": {"kind": "constant", "value": 0.12}})
+    const = sc.case()
+    drawn = {
+        "R0": 0.3254, "L": 8.171e-05, "k": 0.02362, "J": 1.344e-05, "alpha_cu": 0.003481,
+        "tau_C": 0.002501, "k_r": 1.705e-06, "tau_S": 0.001198, "omega_C": 5.925,
+        "R_wh": 1.984, "R_ha": 3.629, "C_w": 25.99, "C_h": 208.6, "eta_h": 1.19,
+    }  # fmt: skip
+    res = simulate(
+        const.plant,
+        [replace(const.factual, parameters={**const.factual.parameters, **drawn})],
+        controller=const.controller,
+        exogenous=const.exogenous,
+        options=replace(const.options, record_rate=1000.0),
+        sensors=const.sensors,
+        seeds=(1001,),
+        nominal=const.nominal,
+    )
+    log = Log.from_result(res, 0)
+    regular = replace(cal, threshold=cal.wilks_bound)  # a protocol without the spread
+    spread = replace(cal, threshold=187.0)
+    d0 = diagnose(const, log, max_faults=2, calibration=regular)
+    assert d0.detection.statistic > 50.0 and d0.map not in (None, ())  # the trap
+    d1 = diagnose(const, log, max_faults=2, calibration=spread)
+    assert not d1.detection.detected
+    assert d1.map == () and d1.detection.p_healthy > 0.9
+    assert any("divides every chi-square by" in n for n in d1.notes)

@@ -18,11 +18,15 @@ hypothesis ``H`` and is fitted with its faults as the candidates.  The evidence 
 Laplace evidence with a unit-information size prior: each fault's size carries the
 information of one datum):
 
-    log p(log | H) = -(chi2_data + chi2_prior) / (2 s2) - |H| log(n_data) / 2
+    log p(log | H) = -(chi2_data + chi2_prior) / (2 s2 t) - |H| log(n_data) / 2
                      + log(2 Phi(m / sd))   for each sign-restricted fault
 
 ``s2`` the healthy logs' mean reduced chi-square where above 1 (the noise model's misfit, so
-that a misfit common to every hypothesis does not turn into false certainty), ``m`` and ``sd``
+that a misfit common to every hypothesis does not turn into false certainty), ``t`` the
+protocol's tempering (:attr:`Calibration.tempering`: the threshold over the regular chi2_1
+bound, 1 where the healthy logs behave regularly; at one speed and one load the estimator's
+healthy fit leaves chi-square that a fault's freedom takes, and the posterior must not call
+that evidence), ``m`` and ``sd``
 the estimated size and its sd (the half-normal size prior's truncation: a fault fitted with the
 wrong sign is penalised).  The hypothesis prior is ``pi^|H| (1 - pi)^(n - |H|)`` with ``pi``
 the per-fault prior probability; posteriors are normalised over the hypotheses fitted.
@@ -420,6 +424,22 @@ class Calibration:
         if not self.chi2_scale >= 1.0:
             raise ValueError(f"chi2_scale must be >= 1, got {self.chi2_scale}")
 
+    @property
+    def wilks_bound(self) -> float:
+        """The chi2_1 quantile at false_alarm / k: the threshold of a regular model."""
+        from scipy.stats import chi2
+
+        return float(chi2.ppf(1.0 - self.false_alarm / max(len(self.alternatives), 1), 1))
+
+    @property
+    def tempering(self) -> float:
+        """How much more chi-square a fault's extra freedom finds on this protocol's healthy
+        logs than a regular model would: ``threshold / wilks_bound`` (at least 1).  The
+        posterior divides every chi-square by it as well (a power posterior whose learning
+        rate is calibrated so that the protocol's healthy logs cross the evidence for a single
+        fault no more often than the detection threshold allows)."""
+        return max(1.0, self.threshold / self.wilks_bound)
+
 
 class _Ctx:
     """What every fit of one diagnosis shares: the case, the priors, the estimator."""
@@ -767,6 +787,15 @@ def diagnose(
             f"the healthy logs' mean reduced chi-square is {s2:.3g}: every chi-square is divided"
             " by it (a misfit of the noise model common to all hypotheses is not evidence)"
         )
+    temper = calibration.tempering
+    if temper > 1.0:
+        notes.append(
+            f"on this protocol the healthy logs' detection statistics reach {temper:.3g} times"
+            f" the regular chi2_1 bound ({calibration.threshold:.4g} against"
+            f" {calibration.wilks_bound:.4g}): the estimator finds chi-square in a fault's extra"
+            f" freedom even without one, so the posterior divides every chi-square by"
+            f" {temper:.3g} as well (its evidence between hypotheses is that much weaker)"
+        )
 
     failed: dict[tuple[str, ...], str] = {}
     ctx.warned = set()  # the calibration's fits are not this log's
@@ -787,7 +816,7 @@ def diagnose(
     lq = math.log1p(-prior_probability)
     for H, e in results.items():
         n = max(e.n_data, 1)
-        z = -0.5 * (e.chi2 + e.prior_chi2) / s2 - 0.5 * len(H) * math.log(n)
+        z = -0.5 * (e.chi2 + e.prior_chi2) / (s2 * temper) - 0.5 * len(H) * math.log(n)
         for f in H:
             fe = e.faults[f]
             if plant.fault(f).sign != "any":
@@ -944,6 +973,7 @@ def diagnose(
         "candidates": cands,
         "max_faults": max_faults,
         "chi2_scale": s2,
+        "tempering": temper,
     }
     return Diagnosis(
         scenario=case.name,
