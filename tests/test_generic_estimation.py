@@ -551,3 +551,49 @@ def test_a_bad_estimation_table_is_refused_with_its_field(estimation, message):
     data["estimation"] = estimation
     with pytest.raises(PlantFileError, match=message):
         plant_from_data(data, "msd.toml")
+
+
+def test_a_gate_from_the_logged_angle_is_open_for_its_share_of_a_uniform_rotation():
+    """The decoupled model's gate input: the share of each interval between the log's angle
+    samples (1 kHz: 0.21 rad apart at 2000 rpm, 30 samples a turn exactly) that
+    gate(theta, theta0, delta) is open, averaged over 50 ms steps: over a uniform rotation its
+    mean is the open share 2 delta / 2 pi to rounding (sampled, this commensurate rotation
+    would see the 0.35 rad sector for 1 or 2 whole samples a pass, a fixed bias), each step's
+    mean within [0, 1]; a still angle gives the gate's own value."""
+    from types import SimpleNamespace
+
+    from counterfault.abduction import decoupled
+    from counterfault.abduction.log import Channel
+
+    case = load_scenario("overheating").case()
+    t = np.arange(0.0, 60.0, 1e-3)
+    w = 2000.0 * 2.0 * np.pi / 60.0
+    log = SimpleNamespace(channels={"theta": Channel(t, w * t + 0.3, "rad")})
+    prob = SimpleNamespace(plant=case.plant, nominal=dict(case.nominal), log=log)
+    m = decoupled.gate_means(prob, "g_p", (("theta", "theta"),), 0.0, 0.05, 1190)
+    delta = case.nominal["fmf4_delta"]
+    assert np.all((m >= 0.0) & (m <= 1.0))
+    assert m.mean() == pytest.approx(2.0 * delta / (2.0 * np.pi), rel=1e-3)
+    still = SimpleNamespace(channels={"theta": Channel(t, np.full(t.size, 0.1), "rad")})
+    prob.log = still
+    m0 = decoupled.gate_means(prob, "g_p", (("theta", "theta"),), 0.0, 0.05, 10)
+    assert np.all(m0 == (1.0 if 0.1 <= delta else 0.0))
+
+
+@pytest.mark.slow
+def test_a_gate_shaped_motor_fault_is_estimated_by_the_decoupled_model():
+    """FMF4 (a sector-gated torque, 4 mN m) on a 300 s motor log: the gates come from the
+    logged angle, so the decoupled model serves (no full replay); the size within two sd,
+    every channel adequate."""
+    from counterfault.scm.interventions import Fault
+
+    sc = load_scenario("overheating")
+    sc = sc.model_copy(update={"duration": 300.0, "load": sc.load.model_copy(update={"time": 150.0})})
+    case = sc.case()
+    log = truth_log(replace(case, factual=replace(case.factual, faults=(Fault("FMF4", 0.004),))), 1000.0)
+    guess = replace(case, factual=replace(case.factual, faults=(Fault("FMF4", 0.002),)))
+    est = abduce(guess, log, method="generic")
+    assert est.adequate, est.fit
+    assert any(n.startswith("decoupled:") for n in est.notes), est.notes
+    fe = est.faults["FMF4"]
+    assert abs(fe.magnitude - 0.004) <= 2.0 * fe.sd, fe

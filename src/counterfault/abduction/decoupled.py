@@ -31,9 +31,18 @@ the fit shrank its residuals by inflating L).  What the decoupled model assumes
 (docs/abduction.md): the substituted sensors have no fault of their own and read their
 states without gain error; a nonlinear term of a substituted state is evaluated on its
 measured (noisy, step-averaged) value, so its bias is of order sigma^2 over the signal's
-square (for the motor's current, 4e-4 A^2 against 36 A^2); a mechanism that switches faster
-than the fit's step (a commutator sector gate) is not resolved, so a candidate fault with a
-gate shape leaves the plant to the full replay.
+square (for the motor's current, 4e-4 A^2 against 36 A^2).
+
+A **gate** (a switching function of the state, the plant's ``gates``: the motor's commutator
+sectors ``gate(theta, theta0, delta)``) switches far faster than the fit's step.  Where every
+state a gate reads is measured in the log (the motor's encoder angle), the gate too becomes an
+input: the share of each interval between the log's samples that it is open, the angle linear
+between them (exact for a sector gate; any other gate evaluated on sub-samples, at most a
+quarter of its narrowest width apart, :func:`gate_means`), averaged over each step, so a
+candidate fault with a gate shape (FEF3, FMF4) acts through the fraction of each step its gate
+is open.  The mechanisms a gate enters are linear in it for the motor (``FEF3 * g_c``,
+``FMF4 * g_p``), so the step mean is exact up to the angle's sampling; a gate whose states
+are not in the log leaves a shaped candidate to the full replay.
 """
 
 from __future__ import annotations
@@ -65,6 +74,8 @@ class Substitution:
 
     pairs: tuple[tuple[str, str], ...]  # (sensor, state)
     reason: str | None  # None: decoupled; else why the full replay serves
+    #: gate algebraics taken from the log: gate -> {state it reads: the sensor that reads it}
+    gates: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = ()
 
 
 def substitution(problem: Problem) -> Substitution:
@@ -75,10 +86,13 @@ def substitution(problem: Problem) -> Substitution:
         return Substitution((), "the plant declares no substituted sensors")
     # (a substituted sensor is a fitted channel: a log without it is refused before this)
     pairs = tuple((s, plant.sensor(s).signal) for s in declared)
+    gates, blind = log_gates(problem)
     shaped = [f.id for f in problem.template.faults if plant.fault(f.id).shape]
-    if shaped:
+    if shaped and blind:
         return Substitution(
-            (), f"candidate faults {shaped} act through a gate faster than the fit's step"
+            (),
+            f"candidate faults {shaped} act through a gate faster than the fit's step, and the"
+            f" log does not measure what gate(s) {blind} read",
         )
     states = {x for _, x in pairs}
     touched = [
@@ -86,17 +100,164 @@ def substitution(problem: Problem) -> Substitution:
     ]
     if touched:
         return Substitution((), "the scenario intervenes on a substituted state")
-    return Substitution(pairs, None)
+    # the gates become inputs only where a candidate acts through one (each costs an
+    # evaluation over the log's samples per fit, and the derived plant is another kernel)
+    return Substitution(pairs, None, gates if shaped else ())
+
+
+def log_gates(problem: Problem) -> tuple[tuple, list[str]]:
+    """The plant's gates the log can evaluate (every state each reads has a sensor in the
+    log, every other name is a parameter), as (gate, ((state, sensor), ...)) pairs, and the
+    gates it cannot."""
+    plant = problem.plant
+    alg = {a.name: a for a in plant.algebraics}
+    states = set(plant.state_names)
+    params = set(plant.parameter_names)
+    ok, blind = [], []
+    for g in plant.gates:
+        reads = alg[g].expr.names
+        via = []
+        for nm in reads:
+            if nm in params:
+                continue
+            sensor = next(
+                (
+                    sn.name
+                    for sn in plant.sensors
+                    if sn.signal == nm and nm in states and sn.name in problem.log.channels
+                ),
+                None,
+            )
+            if sensor is None:
+                via = None
+                break
+            via.append((nm, sensor))
+        if via is None:
+            blind.append(g)
+        else:
+            ok.append((g, tuple(via)))
+    return tuple(ok), blind
+
+
+#: a gate's sub-samples: the angle moves at most this fraction of the gate's narrowest
+#: width between two (linear interpolation of the log's samples), at most MAX_UPSAMPLE
+GATE_RESOLUTION = 0.25
+MAX_UPSAMPLE = 16
+
+
+def _vector_functions() -> dict[str, Any]:
+    two_pi = 2.0 * math.pi
+
+    def wrap(x: np.ndarray) -> np.ndarray:
+        return x - two_pi * np.floor((x + math.pi) / two_pi)
+
+    return {
+        "exp": np.exp,
+        "tanh": np.tanh,
+        "abs": np.abs,
+        "sign": np.sign,
+        "sqrt": np.sqrt,
+        "wrap_pi": wrap,
+        "gate": lambda th, th0, d: (np.abs(wrap(th - th0)) <= d).astype(float),
+        "min": np.minimum,
+        "max": np.maximum,
+    }
+
+
+def gate_means(
+    problem: Problem, gate: str, via: Sequence[tuple[str, str]], t0: float, dt: float, n: int
+) -> np.ndarray:
+    """The mean of ``gate`` over each of ``n`` steps of ``dt`` from ``t0``, evaluated on the
+    log's samples of the states it reads (linearly interpolated so that a state moves at most
+    :data:`GATE_RESOLUTION` of the gate's narrowest parameter between sub-samples), with the
+    problem's nominal parameters."""
+    plant = problem.plant
+    expr = next(a.expr for a in plant.algebraics if a.name == gate)
+    params = {k: float(v) for k, v in problem.nominal.items() if k in expr.names}
+    chans = {x: problem.log.channels[s] for x, s in via}
+    exact = _sector_open_share(expr, params, chans)
+    if exact is not None:
+        c = next(iter(chans.values()))
+        return step_means(c.t, exact, t0, dt, n)
+    t = next(iter(chans.values())).t
+    widths = [abs(v) for v in params.values() if v != 0.0]
+    up = 1
+    if widths and len(t) > 1:
+        step = max(float(np.max(np.abs(np.diff(c.values)))) for c in chans.values())
+        up = int(min(MAX_UPSAMPLE, max(1, math.ceil(step / (GATE_RESOLUTION * min(widths))))))
+    if up > 1:
+        tt = np.linspace(t[0], t[-1], (len(t) - 1) * up + 1)
+    else:
+        tt = t
+    values: dict[str, Any] = dict(params)
+    for x, c in chans.items():
+        values[x] = np.interp(tt, c.t, c.values) if up > 1 else c.values
+    g = np.broadcast_to(np.asarray(expr.evaluate(values, _vector_functions()), float), tt.shape)
+    return step_means(tt, g, t0, dt, n)
+
+
+def _sector_open_share(expr: Any, params: Mapping[str, float], chans: Mapping[str, Any]):
+    """For a gate that is one call ``gate(theta, theta0, delta)`` (theta a logged state, the
+    others parameters or numbers): per interval between the log's samples, the share of the
+    time it is open with theta linear between the samples (exact for that interpolation; an
+    evenly sampled rotation commensurate with the sector would alias a sampled gate by a
+    whole sample per pass), as a value held from each sample; None for any other gate."""
+    import ast
+
+    if not expr.is_call("gate"):
+        return None
+    args = ast.parse(expr.source, mode="eval").body.args
+    if not (isinstance(args[0], ast.Name) and args[0].id in chans):
+        return None
+    vals = []
+    for a in args[1:]:
+        if isinstance(a, ast.Name) and a.id in params:
+            vals.append(params[a.id])
+        elif isinstance(a, ast.Constant) and isinstance(a.value, (int, float)):
+            vals.append(float(a.value))
+        else:
+            return None
+    th0, delta = vals
+    x = np.asarray(chans[args[0].id].values, dtype=float)
+    two_pi = 2.0 * math.pi
+    width = min(max(2.0 * delta, 0.0), two_pi)
+
+    def cumulative(v: np.ndarray) -> np.ndarray:
+        # the open measure of (-inf, v] counted from a period's start, the sector centred
+        # at pi within each period [0, 2 pi) of y = v - theta0 + pi
+        y = v - th0 + math.pi
+        k = np.floor(y / two_pi)
+        r = y - two_pi * k
+        return k * width + np.clip(r - (math.pi - 0.5 * width), 0.0, width)
+
+    c = cumulative(x)
+    dx = np.diff(x)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share = np.where(np.abs(dx) > 1e-12, np.diff(c) / dx, 0.0)
+    still = np.abs(dx) <= 1e-12
+    if still.any():  # no motion over the interval: the gate's value at its start
+        share[still] = (np.abs(_vector_functions()["wrap_pi"](x[:-1][still] - th0)) <= delta)
+    return np.append(share, share[-1] if share.size else 0.0)
 
 
 def derived_plant(
-    plant: Plant, pairs: Sequence[tuple[str, str]], means: Sequence[str], dt: float
+    plant: Plant,
+    pairs: Sequence[tuple[str, str]],
+    means: Sequence[str],
+    dt: float,
+    gates: Sequence[str] = (),
 ) -> Plant:
     """The plant with each substituted state an input and its equation a quadrature, plus a
-    running integral of each signal in ``means``; every sensor sampled at each step."""
+    running integral of each signal in ``means``, each gate in ``gates`` an input; every
+    sensor sampled at each step."""
     from counterfault.scm.expr import Expression
 
     subs = {x: s for s, x in pairs}
+    gate_inputs = [
+        Input(a.name, a.unit, f"{a.doc} (its mean over a step, from the log)")
+        for a in plant.algebraics
+        if a.name in gates
+    ]
     states: list[State] = [st for st in plant.states if st.name not in subs]
     for st in plant.states:
         if st.name in subs:
@@ -107,11 +268,15 @@ def derived_plant(
     units.update({u.name: u.unit for u in plant.inputs})
     for m in means:
         states.append(State(MEAN + m, f"{units.get(m, '1')}*s", f"integral of {m}", Expression(m)))
-    inputs = list(plant.inputs) + [
-        Input(st.name, st.unit, f"{st.doc} (from the log)")
-        for st in plant.states
-        if st.name in subs
-    ]
+    inputs = (
+        list(plant.inputs)
+        + [
+            Input(st.name, st.unit, f"{st.doc} (from the log)")
+            for st in plant.states
+            if st.name in subs
+        ]
+        + gate_inputs
+    )
     faults = tuple(
         replace(f, mechanism=INT + f.mechanism) if f.mechanism in subs else f for f in plant.faults
     )
@@ -137,7 +302,7 @@ def derived_plant(
         parameters=plant.parameters,
         inputs=tuple(inputs),
         states=tuple(states),
-        algebraics=plant.algebraics,
+        algebraics=tuple(a for a in plant.algebraics if a.name not in gates),
         faults=faults,
         sensors=sensors,
         loops=plant.loops,
@@ -145,7 +310,7 @@ def derived_plant(
         stiff_probes=probes,
         roles=plant.roles,
         uncertain=plant.uncertain,
-        gates=plant.gates,
+        gates=tuple(g for g in plant.gates if g not in gates),
     )
 
 
@@ -219,6 +384,7 @@ class DecoupledModel:
         bins: Any,
         channels: Sequence[str],
         pairs: Sequence[tuple[str, str]],
+        gates: Sequence[tuple[str, Sequence[tuple[str, str]]]] = (),
     ):
         from counterfault.control.profiles import Held
         from counterfault.sensors.measurement import SensorConfig
@@ -226,6 +392,7 @@ class DecoupledModel:
         self.problem, self.bins, self.channels = problem, bins, tuple(channels)
         plant = problem.plant
         self.pairs = tuple(pairs)
+        self.gates = tuple(gates)
         self.sub_sensors = {s for s, _ in self.pairs}
         self.outputs = tuple(c for c in self.channels if c not in self.sub_sensors)
         report = tuple(plant.estimation.report)
@@ -245,7 +412,9 @@ class DecoupledModel:
             if dt <= problem.dt * (1 + 1e-9):
                 dt, steps = problem.dt, max(1, int(round(B / problem.dt)))
             self.dt = dt
-            self.dplant = derived_plant(plant, self.pairs, self.means, dt)
+            self.dplant = derived_plant(
+                plant, self.pairs, self.means, dt, [g for g, _ in self.gates]
+            )
             if self._stable() or dt <= problem.dt * (1 + 1e-9):
                 break
             steps *= 2
@@ -259,6 +428,8 @@ class DecoupledModel:
         for s, x in self.pairs:
             c = log.channels[s]
             inputs[x] = Held(t_steps, step_means(c.t, c.values, problem.t0, dt, N, linear=True))
+        for g, via in self.gates:
+            inputs[g] = Held(t_steps, gate_means(problem, g, via, problem.t0, dt, N))
         ctrls = []
         for ctl in drive.controllers:
             cmd = ctl.command
@@ -282,6 +453,8 @@ class DecoupledModel:
         for s, x in self.pairs:
             c = self.problem.log.channels[s]
             u[x] = float(np.median(c.values))
+        for g, _ in self.gates:
+            u[g] = 0.0
         rhs = reference_rhs(KernelSpec(self.dplant))
         faults = {f.id: f.magnitude for f in self.problem.template.faults}
         modes = stiff_modes(self.dplant, rhs, p, faults, u)

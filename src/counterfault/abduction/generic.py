@@ -469,7 +469,7 @@ def fit(problem: Problem, start: Estimate | None = None, decouple: bool = True) 
     model: Any
     if decouple and sub.pairs:
         decoupled.check_log_rate(problem, sub.pairs)
-        model = decoupled.DecoupledModel(problem, drive, bins, channels, sub.pairs)
+        model = decoupled.DecoupledModel(problem, drive, bins, channels, sub.pairs, sub.gates)
         bins = model.increments(bins)
         method_notes = [
             f"decoupled: {', '.join(x for _, x in sub.pairs)} taken from the log's"
