@@ -221,6 +221,7 @@ def test_cli_diagnose_writes_json_and_refuses_bad_input(tmp_path, fmf1):
     for args, why in [
         (["--max-faults", "9"], "has only 8 faults"),
         (["--calibration-logs", "1"], "at least 3"),
+        (["--method", "fast"], "method must be 'auto', 'reduced', 'generic' or 'replay'"),
     ]:
         bad = tmp_path / "bad"
         r = runner.invoke(app, ["diagnose", str(scen), str(traj), *args, "--out", str(bad)])
@@ -366,6 +367,10 @@ def test_the_api_diagnoses_a_frame(fmf1, cal):
     # only with k_r 30 times its nominal value, is no explanation
     assert d.detection.detected and not d.explained and d.map is None
     assert any("a fault is detected, yet the healthy plant" in n for n in d.notes)
+    # a method given is used, not dropped: the generic estimator's candidates are all eight
+    # faults, so the reduced model's calibration is refused for it
+    with pytest.raises(DiagnosisError, match="calibration: made for other"):
+        cf.diagnose(_short(), fmf1[0].frame(0), max_faults=0, calibration=cal, method="generic")
 
 
 def test_cli_explain_with_an_explicit_candidate_set(tmp_path, fmf1):

@@ -353,7 +353,8 @@ def diagnose(
     **options
         As :func:`counterfault.diagnosis.diagnose.diagnose` (``prior_probability``,
         ``calibration_logs_n``, ``calibration``, ``method``, ...); the scenario's
-        ``[abduction]`` section gives ``tolerances``, ``bin_width``, ``adequacy_limit``.
+        ``[abduction]`` section gives ``tolerances``, ``bin_width``, ``adequacy_limit`` and
+        ``method`` where these are not given.
 
     Returns
     -------
@@ -372,9 +373,8 @@ def diagnose(
 
     source = _scenario(scenario)
     case = case_of(source)
-    opts = _abduction_options(source) | options
-    opts.pop("method", None)  # a diagnosis picks the estimator per hypothesis
-    opts.pop("structure_limit", None)  # and judges its hypotheses by its own rules
+    opts = _abduction_options(source) | options  # the scenario's method, unless given
+    opts.pop("structure_limit", None)  # a diagnosis judges its hypotheses by its own rules
     if healthy_log is not None:
         opts["healthy_log"] = _log_of(healthy_log, case, columns, "healthy_log")
     return _diagnose(case, _log_of(log, case, columns), max_faults=max_faults, **opts)

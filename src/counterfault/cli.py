@@ -782,6 +782,14 @@ def diagnose(
     no_calibration_cache: Annotated[
         bool, typer.Option("--no-calibration-cache", help="calibrate afresh, keep nothing")
     ] = False,
+    method: Annotated[
+        str | None,
+        typer.Option(
+            help="estimator of every hypothesis: auto (the plant's reduced model where it has"
+            " one), reduced, generic (all of the plant's faults, onsets estimated), replay;"
+            " default: the scenario's [abduction] method"
+        ),
+    ] = None,
     as_json: Annotated[
         bool, typer.Option("--json", help="print one JSON object on stdout")
     ] = False,
@@ -817,6 +825,7 @@ def diagnose(
                 tolerances=opts.get("tolerances"),
                 bin_width=opts.get("bin_width", 1.0),
                 adequacy_limit=opts.get("adequacy_limit", 3.0),
+                method=method if method is not None else opts.get("method", "auto"),
                 progress=cb,
                 calibration_cache=cal_dir,
             )

@@ -308,8 +308,10 @@ def _estimable(case: Any, method: str) -> tuple[list[str], list[str], str]:
             )
         ok = set(rm.LINKS) | set(rm.ADDITIVE_FAULTS)
         return [f for f in faults if f in ok], [f for f in faults if f not in ok], method
-    if method != "generic":
-        raise DiagnosisError(f"method must be 'auto', 'reduced' or 'generic', got {method!r}")
+    if method not in ("generic", "replay"):
+        raise DiagnosisError(
+            f"method must be 'auto', 'reduced', 'generic' or 'replay', got {method!r}"
+        )
     return faults, [], method
 
 
@@ -484,8 +486,8 @@ class _Ctx:
                 f" {self.sensors}: left out of the hypotheses (no log of this test can show them)"
             )
         if fit_onsets is None:
-            fit_onsets = self.method == "generic"
-        if fit_onsets and self.method != "generic":
+            fit_onsets = self.method in ("generic", "replay")
+        if fit_onsets and self.method not in ("generic", "replay"):
             raise DiagnosisError("fit_onsets: only the generic estimator estimates an onset")
         self.fit_onsets = bool(fit_onsets)
         self.nominal = dict(case.nominal)
@@ -906,13 +908,14 @@ def diagnose(
     if left_out:
         notes.append(
             f"{', '.join(left_out)}: not estimable by the {method} estimator, left out of the"
-            " hypotheses (the generic estimator, method='generic', can size them; it takes"
-            " minutes per hypothesis on this plant)"
+            " hypotheses (the generic estimator, method='generic' or --method generic, sizes"
+            " every fault and estimates the onsets, at several times the cost)"
         )
     if not fit_onsets:
         notes.append(
             "onsets not estimated: each fault is taken to act over the whole log (the reduced"
-            " model assumes it); a fault that began mid-log shows as a misfit"
+            " model assumes it); a fault that began mid-log shows as a misfit (method='generic'"
+            " estimates them)"
         )
 
     # isolability: structural, and what this diagnosis could not separate
