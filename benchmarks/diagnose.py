@@ -286,11 +286,11 @@ def _score(spec: dict, d: Any, wall: float) -> dict:
 
 
 class _Iso:
-    def __init__(self, case: Any, cands: list[str]) -> None:
+    def __init__(self, case: Any, cands: list[str], onsets: float | None = None) -> None:
         from counterfault.diagnosis.isolability import analyse_case
 
         sensors = [s.name for s in case.plant.sensors]
-        self.res = analyse_case(case, sensors=sensors, count_mso=False)
+        self.res = analyse_case(case, sensors=sensors, count_mso=False, onsets=onsets)
         self.q = self.res.quantitative
         self.cands = cands
 
@@ -520,7 +520,9 @@ def _diagnose_all(case, cal, specs, args, recs, progress) -> None:
             SKIPPED.append({k: s[k] for k in ("kind", "faults_id", "sizes", "skipped")})
             continue
         t = time.perf_counter()
-        d = diagnose(case, s["log"], max_faults=args.max_faults, calibration=cal)
+        d = diagnose(
+            case, s["log"], max_faults=args.max_faults, calibration=cal, method=args.method
+        )
         recs.append(_score(s, d, time.perf_counter() - t))
         s.pop("log", None)
         progress(recs[-1])
@@ -538,7 +540,7 @@ def _estimator_mds(case, cal, args) -> dict[str, float]:
     lam = (norm.ppf(1 - 0.01 / 2) + norm.ppf(0.99)) ** 2
     s = {"params": dict(case.factual.parameters), "faults": [], "seed": 424242}
     _simulate(case, [s])
-    d = diagnose(case, s["log"], max_faults=1, calibration=cal)
+    d = diagnose(case, s["log"], max_faults=1, calibration=cal, method=args.method)
     return {h.faults[0]: math.sqrt(lam) * h.sizes[h.faults[0]][1] for h in d.hypotheses if h.faults}
 
 
@@ -579,8 +581,9 @@ def run(args: argparse.Namespace) -> dict:
     scen = _scenarios(args.duration)
     cases = {k: v.case() for k, v in scen.items()}
     main = cases["load_steps"]
-    cands, left_out, _ = _estimable(main, "auto")
-    iso = _Iso(main, cands)
+    cands, left_out, method = _estimable(main, args.method)
+    timed = method != "reduced"  # the generic estimator estimates onsets: faults begin mid-log
+    iso = _Iso(main, cands, onsets=0.5 * args.duration if timed else None)
     recs: list[dict] = []
     t_cal = {}
     cals = {}
@@ -588,7 +591,11 @@ def run(args: argparse.Namespace) -> dict:
     for name, c in cases.items():
         t = time.perf_counter()
         cals[name] = calibrate(
-            c, calibration_logs_n=args.calibration_logs, rate=RATE, calibration_cache=cache
+            c,
+            calibration_logs_n=args.calibration_logs,
+            rate=RATE,
+            calibration_cache=cache,
+            method=args.method,
         )
         t_cal[name] = time.perf_counter() - t
 
@@ -604,6 +611,8 @@ def run(args: argparse.Namespace) -> dict:
         )
 
     def spec(kind, profile, case, faults=(), sizes=None, ratio=None, oom=None, onsets=None):
+        if timed and faults and onsets is None:  # the middle half, as the three-tank's
+            onsets = {f: float(rng.uniform(0.25, 0.75) * args.duration) for f in faults}
         return {
             "kind": kind,
             "profile": profile,
@@ -670,14 +679,21 @@ def run(args: argparse.Namespace) -> dict:
             "duration_s": args.duration,
             "rate_hz": RATE,
             "max_faults": args.max_faults,
+            "method": method,
             "calibration_logs": args.calibration_logs,
             "sizes": args.sizes,
             "seed": args.seed,
             "candidates": cands,
             "left_out": left_out,
             "note": f"logs of {args.duration:g} s, not the 1200 s protocol, so that a run is"
-            " feasible on 2 cores; onsets at 0 s on the motor (its reduced estimator takes"
-            " every fault over the whole log)",
+            " feasible on 2 cores; "
+            + (
+                "onsets drawn in the middle half of the log, estimated, sizes against the"
+                " MDS at mid-log"
+                if timed
+                else "onsets at 0 s on the motor (its reduced estimator takes every fault over"
+                " the whole log)"
+            ),
         },
         "mds": {f: iso.mds(f) for f in cands},
         "estimator_mds": emds,
@@ -902,6 +918,13 @@ def main(argv: list[str] | None = None) -> None:
         choices=("mds", "estimator"),
         default="mds",
         help="size basis: the quantitative MDS, or the larger of it and the estimator's own",
+    )
+    ap.add_argument(
+        "--method",
+        choices=("auto", "generic"),
+        default="auto",
+        help="the motor's estimator: auto (its reduced model, six faults, onsets at 0 s) or"
+        " generic (the decoupled model: all eight faults, onsets drawn and estimated)",
     )
     ap.add_argument("--calibration-cache", default=None, help="folder to keep thresholds in")
     ap.add_argument("--records", action="store_true", help="every log's record in the JSON")

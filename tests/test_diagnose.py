@@ -135,6 +135,15 @@ def test_a_log_from_outside_the_model_is_not_explained(case, cal):
     assert "not explained by the plant's faults" in d.verdict()
     assert any("not explained by the plant's faults" in n for n in d.notes)
     assert d.to_dict()["explained"] is False and d.to_dict()["map"] is None
+    # the limits rise only to what the protocol's own healthy fits leave: on a protocol whose
+    # healthy logs left a misfit this large, the same log would not be novelty (the misfit
+    # measured once per protocol, here set by hand), and the notes say what was accepted
+    worst = min(h.worst_residual for h in d.hypotheses)
+    loose = replace(cal, healthy_rms=worst, healthy_structure=1e6)
+    assert loose.adequacy_limits(3.0, 3.0) == (1.25 * worst, 1.25e6)
+    assert cal.adequacy_limits(3.0, 3.0) == (3.0, 3.0)  # in-model healthy fits: the defaults
+    d2 = diagnose(case, log, max_faults=1, calibration=loose)
+    assert d2.explained and any("adequacy on this protocol" in n for n in d2.notes)
 
 
 def test_a_current_sensor_gain_error_is_taken_for_a_brush_drop_on_a_short_log(case, cal):

@@ -145,6 +145,8 @@ def load(folder: Path, k: str) -> tuple[dict[str, Any], Path] | None:
             "false_alarm": float(c["false_alarm"]),
             "alternatives": tuple(str(f) for f in c["alternatives"]),
             "nominal": {str(n): float(v) for n, v in c["nominal"].items()},
+            "healthy_rms": float(c.get("healthy_rms", 0.0)),
+            "healthy_structure": float(c.get("healthy_structure", 0.0)),
         }
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return None
@@ -168,6 +170,8 @@ def store(folder: Path, k: str, desc: dict[str, Any], cal: Any, seconds: float) 
             "false_alarm": cal.false_alarm,
             "alternatives": list(cal.alternatives),
             "nominal": dict(cal.nominal),
+            "healthy_rms": cal.healthy_rms,
+            "healthy_structure": cal.healthy_structure,
         },
         "described": desc,
     }

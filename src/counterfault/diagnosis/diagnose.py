@@ -50,7 +50,7 @@ from typing import Any, TypeVar, cast
 
 import numpy as np
 
-from counterfault.abduction.problem import AbductionError, Estimate, Prior
+from counterfault.abduction.problem import STRUCTURE_LIMIT, AbductionError, Estimate, Prior
 from counterfault.scm.interventions import Fault
 
 #: the design false-alarm rate of the detection threshold
@@ -59,6 +59,9 @@ FALSE_ALARM = 0.01
 CREDIBLE = 0.95
 #: healthy logs the threshold is calibrated on by default
 CALIBRATION_LOGS = 20
+#: a hypothesis is adequate within this factor of the worst misfit the protocol's healthy
+#: logs leave in their own healthy fits (Calibration.adequacy_limits)
+ADEQUACY_MARGIN = 1.25
 #: bytes of records one calibration engine call may hold (worlds are split beyond it)
 CALIBRATION_BYTES = 1.5e9
 
@@ -409,7 +412,10 @@ class Calibration:
     statistics (already divided by ``chi2_scale``), ``chi2_scale`` their mean reduced
     chi-square (at least 1), ``threshold`` and ``method`` how it was set, ``alternatives``
     the single-fault alternatives; ``nominal`` the healthy-value prior centres it was drawn
-    around (a diagnosis refuses a calibration made for other ones)."""
+    around (a diagnosis refuses a calibration made for other ones); ``healthy_rms`` and
+    ``healthy_structure`` the largest worst-channel normalised RMS residual and residual
+    structure of the healthy fits to those logs (what the estimator leaves on this protocol
+    without any fault: :meth:`adequacy_limits`)."""
 
     statistics: tuple[float, ...]
     chi2_scale: float
@@ -418,6 +424,8 @@ class Calibration:
     false_alarm: float
     alternatives: tuple[str, ...]
     nominal: Mapping[str, float]
+    healthy_rms: float = 0.0
+    healthy_structure: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "statistics", tuple(float(v) for v in self.statistics))
@@ -432,6 +440,15 @@ class Calibration:
         from scipy.stats import chi2
 
         return float(chi2.ppf(1.0 - self.false_alarm / max(len(self.alternatives), 1), 1))
+
+    def adequacy_limits(self, rms: float, structure: float) -> tuple[float, float]:
+        """The adequacy limits a hypothesis is judged by on this protocol: the given ones,
+        raised to :data:`ADEQUACY_MARGIN` times what the healthy logs' own fits left (a misfit
+        the estimator shows on every healthy log of the protocol is no novelty)."""
+        return (
+            max(rms, ADEQUACY_MARGIN * self.healthy_rms),
+            max(structure, ADEQUACY_MARGIN * self.healthy_structure),
+        )
 
     @property
     def tempering(self) -> float:
@@ -607,17 +624,28 @@ def _calibrate(ctx: _Ctx, n: int, rate: float, false_alarm: float) -> Calibratio
         )
     cal = calibration_logs(replace(ctx.case, nominal=ctx.nominal), ctx.prior_tolerances(), n, rate)
     ctx.tick()
-    raw, s2s = [], []
+    raw, s2s, rms, shape = [], [], [], []
     for lg in cal:
         fits = ctx.fit_all(lg, [(), *ctx.singles], {})
         raw.append(_glr(fits))
-        s2s.append(fits[()].chi2 / max(fits[()].n_data, 1))
+        h = fits[()]
+        s2s.append(h.chi2 / max(h.n_data, 1))
+        rms.append(max(h.fit.values(), default=0.0))
+        shape.append(max((v for v in h.structure.values() if math.isfinite(v)), default=0.0))
     del cal
     s2 = max(1.0, float(np.mean(s2s)))
     stats = [r / s2 for r in raw]
     thr, how = _threshold(stats, false_alarm, len(ctx.singles))
     return Calibration(
-        stats, s2, thr, how, false_alarm, tuple(f for (f,) in ctx.singles), ctx.nominal
+        stats,
+        s2,
+        thr,
+        how,
+        false_alarm,
+        tuple(f for (f,) in ctx.singles),
+        ctx.nominal,
+        float(max(rms)),
+        float(max(shape)),
     )
 
 
@@ -802,6 +830,20 @@ def diagnose(
     failed: dict[tuple[str, ...], str] = {}
     ctx.warned = set()  # the calibration's fits are not this log's
     results = ctx.fit_all(log, sets, failed)
+    lim_rms, lim_shape = calibration.adequacy_limits(adequacy_limit, STRUCTURE_LIMIT)
+    if (lim_rms, lim_shape) != (adequacy_limit, STRUCTURE_LIMIT):
+        results = {
+            H: replace(e, adequacy_limit=lim_rms, structure_limit=lim_shape)
+            for H, e in results.items()
+        }
+        notes.append(
+            f"adequacy on this protocol: the healthy logs' own fits leave a worst normalised"
+            f" RMS residual up to {calibration.healthy_rms:.3g} and a residual structure up to"
+            f" {calibration.healthy_structure:.3g}; a hypothesis is judged against"
+            f" {ADEQUACY_MARGIN:g} times those (RMS {lim_rms:.3g}, structure {lim_shape:.3g};"
+            f" otherwise {adequacy_limit:g} and {STRUCTURE_LIMIT:g}): the estimator's misfit"
+            " on every healthy log of this test is not novelty"
+        )
     if failed:
         notes.append(
             f"{len(failed)} hypotheses could not be fitted and are left out: "
