@@ -597,3 +597,24 @@ def test_a_gate_shaped_motor_fault_is_estimated_by_the_decoupled_model():
     assert any(n.startswith("decoupled:") for n in est.notes), est.notes
     fe = est.faults["FMF4"]
     assert abs(fe.magnitude - 0.004) <= 2.0 * fe.sd, fe
+
+
+def test_an_onset_is_found_from_a_magnitude_guessed_thirty_times_too_large():
+    """The three-tank leak (0.4 S_n from 300 s) guessed 30 times too large and from 600 s:
+    the onset grid with the guess held found nothing better than an onset at the log's end
+    (the leak acting nowhere) and the fit did not converge in 900 evaluations.  With the
+    magnitude profiled out on the grid (a second start: the onset of least linearised cost,
+    the magnitude the best of a ladder by the actual cost) the onset and the size are found
+    within their sd, as from a guess of half the size."""
+    from counterfault.scm.interventions import Fault
+
+    case = tank_case([{"id": "F_L3", "relative": 0.4, "start": 300.0}], name="tank-leak")
+    log = truth_log(case, 10.0)
+    true = case.factual.faults[0]
+    for mult in (30.0, 0.5):
+        guess = replace(case.factual, faults=(Fault("F_L3", mult * true.magnitude, 600.0),))
+        est = abduce(replace(case, factual=guess), log, fit_onsets=("F_L3",))
+        assert est.adequate, est.fit
+        fe = est.faults["F_L3"]
+        assert abs(fe.onset - 300.0) <= max(2.0 * fe.onset_sd, 0.1), fe
+        assert abs(fe.magnitude - true.magnitude) <= 2.0 * fe.sd, fe

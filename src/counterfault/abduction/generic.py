@@ -559,19 +559,33 @@ def fit(problem: Problem, start: Estimate | None = None, decouple: bool = True) 
     x0 = np.clip(coords.x0, coords.lower, coords.upper)
     if start is not None:
         x0 = _start_from(coords, x0, start, problem)
+    starts = [x0]
     if onset_j:
-        x0 = _onset_start(x0, coords, onset_j, simulate_set, prior_res, problem)
+        starts = _onset_starts(x0, coords, onset_j, simulate_set, prior_res, problem)
     bounded = bool(np.any(np.isfinite(coords.lower)) or np.any(np.isfinite(coords.upper)))
+    box = (coords.lower, coords.upper) if bounded else (-np.inf, np.inf)
     with one_blas_thread():
-        sol = least_squares(
-            resid,
-            x0,
-            jac=jac,
-            method="trf",
-            x_scale="jac",
-            bounds=(coords.lower, coords.upper) if bounded else (-np.inf, np.inf),
-            max_nfev=problem.max_iterations,
-        )
+        # one start, or two (_onset_starts): each fitted whose starting cost is within a
+        # factor START_SPREAD of the best's (a start far up a ridge would spend hundreds of
+        # evaluations), the lower final cost kept
+        c0 = [float(np.sum(resid(xs0) ** 2)) for xs0 in starts] if len(starts) > 1 else [0.0]
+        sol = None
+        for xs0, c in sorted(zip(starts, c0, strict=True), key=lambda t: t[1]):
+            if sol is not None and c > START_SPREAD * min(c0):
+                continue
+            trial = least_squares(
+                resid,
+                xs0,
+                jac=jac,
+                method="trf",
+                x_scale="jac",
+                bounds=box,
+                max_nfev=problem.max_iterations,
+            )
+            good = trial.status > 0 and bool(np.all(np.isfinite(trial.x)))
+            if sol is None or (good and (sol.status <= 0 or trial.cost < sol.cost)):
+                sol = trial
+    assert sol is not None
     if sol.status <= 0 or not np.all(np.isfinite(sol.x)):
         raise AbductionError(
             f"the fit of {plant.name} to {problem.log.source} did not converge"
@@ -734,26 +748,97 @@ def _polish(x, resid, jac, coords: _Coords, steps: int = 3) -> tuple[np.ndarray,
 #: onsets tried per estimated onset before the local fit (the cost is far from quadratic in an
 #: onset: a start far from the truth would take the local fit hundreds of steps)
 ONSET_GRID = 24
+#: the profiled onset grid gives a second start where its cost is below this share of the
+#: held grid's; a start is fitted where its cost is within START_SPREAD of the best start's
+PROFILE_GAIN = 0.5
+START_SPREAD = 2.0
 
 
-def _onset_start(x0, coords, onset_j, simulate_set, prior_res, problem) -> np.ndarray:
+def _onset_starts(x0, coords, onset_j, simulate_set, prior_res, problem) -> list[np.ndarray]:
     """Start values of the estimated onsets: each, in turn, the best of a grid over the log
-    (one batched engine call per onset), the others held."""
-    x = x0.copy()
+    (one batched engine call per onset, with one world more without the fault), the others
+    held; one start, or two where profiling the magnitude finds a far better onset.
+
+    The first start holds each fault's magnitude at its guess.  A guess far from the truth
+    misleads that grid (the least bad onset is the end of the log, where the fault acts
+    nowhere, and the local fit never left it: a three-tank leak guessed 30 times too large
+    did not converge in 900 evaluations), so the magnitude is also profiled out at every
+    grid point: the residual is linear in a small fault, so the world without it and each
+    grid world with the guess ``m0`` give the slope ``s = (r(m0) - r(0)) / m0`` and the best
+    magnitude ``m* = -s.r(0) / s.s`` (at least 0 for a fault of one sign).  Where that cost
+    is below :data:`PROFILE_GAIN` times the held one, a second start takes the profiled
+    onset and the best of ``m*`` and a ladder of magnitudes below the guess; the caller fits
+    from each start of comparable cost and keeps the lower final cost (several faults
+    profiled one at a time each take the others' effect, which can make the second the
+    worse)."""
     t_lo, t_hi = problem.t0, problem.t0 + problem.duration
     grid = t_lo + (t_hi - t_lo) * (np.arange(ONSET_GRID) + 0.5) / ONSET_GRID
-    for j in onset_j:
-        xs = []
-        for g in grid:
-            xg = x.copy()
-            xg[j] = g
-            xs.append(xg)
-        costs = [
-            float(np.sum(r**2) + np.sum(prior_res(xg) ** 2))
-            for r, xg in zip(simulate_set(xs), xs, strict=True)
-        ]
-        x[j] = grid[int(np.argmin(costs))]
-    return x
+    mag_of = {
+        j: coords.names.index(coords.names[j][len(ONSET) :])
+        for j in onset_j
+        if coords.names[j][len(ONSET) :] in coords.names
+    }
+    starts = []
+    for profile in (False, True):
+        x = x0.copy()
+        changed = False
+        for j in onset_j:
+            m = mag_of.get(j)
+            xs = []
+            for g in grid:
+                xg = x.copy()
+                xg[j] = g
+                xs.append(xg)
+            use_off = profile and m is not None and x[m] != 0.0
+            off = x.copy()
+            if use_off:
+                off[m] = 0.0
+            rs = simulate_set([off, *xs] if use_off else xs)
+            grid_rs = rs[1:] if use_off else rs
+            held = [
+                float(np.sum(r**2) + np.sum(prior_res(xg) ** 2))
+                for r, xg in zip(grid_rs, xs, strict=True)
+            ]
+            k = int(np.argmin(held))
+            x[j] = grid[k]
+            if not use_off:
+                continue
+            r0, prior = rs[0], float(np.sum(prior_res(off) ** 2))
+            m0 = float(xs[0][m])
+            best = (float(np.sum(r0**2)) + prior, float(grid[-1]), 0.0)
+            for g, rg in zip(grid, grid_rs, strict=True):
+                slope = (rg - r0) / m0
+                ss = float(slope @ slope)
+                if not (ss > 0 and np.all(np.isfinite(slope))):
+                    continue
+                mstar = -float(slope @ r0) / ss
+                if coords.lower[m] >= 0.0:
+                    mstar = max(mstar, 0.0)
+                cost = float(np.sum((r0 + mstar * slope) ** 2)) + prior
+                if cost < best[0]:
+                    best = (cost, float(g), mstar)
+            if best[0] < PROFILE_GAIN * held[k]:
+                changed = True
+                x[j] = best[1]
+                # the linearised m* errs where the guess is far into the nonlinear range (a
+                # tank drained by a leak 30 times too large): the magnitude is the best of
+                # m* and a geometric ladder below the guess, by the actual cost
+                mags = [best[2]] + list(m0 * np.logspace(-4.0, 0.0, 9))
+                if coords.lower[m] >= 0.0:  # trf needs a start strictly inside the bounds
+                    mags = [max(v, 1e-4 * abs(m0)) for v in mags]
+                trials = []
+                for v in mags:
+                    xt = x.copy()
+                    xt[m] = v
+                    trials.append(xt)
+                costs = [
+                    float(np.sum(r**2) + np.sum(prior_res(xt) ** 2))
+                    for r, xt in zip(simulate_set(trials), trials, strict=True)
+                ]
+                x[m] = mags[int(np.argmin(costs))]
+        if not profile or changed:
+            starts.append(x)
+    return starts
 
 
 def _collinear_notes(coords: _Coords, cov: np.ndarray) -> list[str]:
