@@ -211,25 +211,19 @@ def features(
     mwe, _, _ = _bin_mean(tk, w_u[keep], t0, B, n)
     gc, _, _ = _bin_mean(tk, g[keep], t0, B, n)
     gc = np.nan_to_num(gc)
-    mi, vi, ci = _bin_mean(ti, i, t0, B, n)
-    mi2, _, _ = _bin_mean(ti, i * i, t0, B, n)
-    mw, _, cw = _bin_mean(tw, w, t0, B, n)
-    mw2, _, _ = _bin_mean(tw, w * w, t0, B, n)
-    # smoothed speed (20 ms) for the friction shape functions
-    rate_w = (len(tw) - 1) / (tw[-1] - tw[0])
-    m = max(1, int(round(0.02 * rate_w)))
-    ws = np.convolve(w, np.ones(m) / m, mode="same") if m > 1 else w
-    eps, wc = params["eps"], params["omega_C"]
-    th_ = np.tanh(ws / eps)
-    f1, _, _ = _bin_mean(tw, th_, t0, B, n)
-    f2, _, _ = _bin_mean(tw, np.exp(-((ws / wc) ** 2)) * th_, t0, B, n)
-    edges = t0 + B * np.arange(n + 1)
-    w_edge = np.interp(edges, tw, ws)
-    dw = np.diff(w_edge) / B
-    mT, _, cT = _bin_mean(tT, Th, t0, B, n)
-    tfine = t0 + B * (np.arange(n)[:, None] + (np.arange(20)[None, :] + 0.5) / 20)
-    ML = np.asarray(profiles["M_L"](tfine.ravel())).reshape(n, 20).mean(1)
-    Ta = np.asarray(profiles["T_a"](tfine.ravel())).reshape(n, 20).mean(1)
+    # what does not depend on the sector choice: binned once per log and settings (a
+    # diagnosis asks for both choices of every log; the same doubles either way)
+    key = (id(log), id(profiles["M_L"]), id(profiles["T_a"]), B, n, t0,
+           params["eps"], params["omega_C"])  # fmt: skip
+    hit = _SHARED_MEMO.get(key)
+    if hit is not None and hit[0] is log and hit[1] is profiles["M_L"] and hit[2] is profiles["T_a"]:
+        shared = hit[3]
+    else:
+        shared = _shared_bins(log, profiles, params, t0, B, n)
+        _SHARED_MEMO[key] = (log, profiles["M_L"], profiles["T_a"], shared)
+        while len(_SHARED_MEMO) > 8:
+            _SHARED_MEMO.pop(next(iter(_SHARED_MEMO)))
+    mi, vi, ci, mi2, mw, cw, mw2, f1, f2, edges, dw, mT, cT, ML, Ta = shared
     for name, c in (
         ("u", np.bincount(np.clip(((tu - t0) // B).astype(np.int64), 0, n - 1), minlength=n)),
         ("i", ci),
@@ -280,6 +274,40 @@ def features(
         Tw0,
         Th0,
     )
+
+
+#: the sector-independent bins of the last logs: key -> (log, M_L, T_a, arrays)
+_SHARED_MEMO: dict[tuple, tuple] = {}
+
+
+def _shared_bins(log, profiles, params, t0: float, B: float, n: int) -> tuple:
+    ch = log.channels
+    ti, i = ch["i"].t, ch["i"].values
+    tw, w = ch["omega"].t, ch["omega"].values
+    tT, Th = ch["T_h"].t, ch["T_h"].values
+    mi, vi, ci = _bin_mean(ti, i, t0, B, n)
+    mi2, _, _ = _bin_mean(ti, i * i, t0, B, n)
+    mw, _, cw = _bin_mean(tw, w, t0, B, n)
+    mw2, _, _ = _bin_mean(tw, w * w, t0, B, n)
+    # smoothed speed (20 ms) for the friction shape functions
+    rate_w = (len(tw) - 1) / (tw[-1] - tw[0])
+    m = max(1, int(round(0.02 * rate_w)))
+    ws = np.convolve(w, np.ones(m) / m, mode="same") if m > 1 else w
+    eps, wc = params["eps"], params["omega_C"]
+    th_ = np.tanh(ws / eps)
+    f1, _, _ = _bin_mean(tw, th_, t0, B, n)
+    f2, _, _ = _bin_mean(tw, np.exp(-((ws / wc) ** 2)) * th_, t0, B, n)
+    edges = t0 + B * np.arange(n + 1)
+    w_edge = np.interp(edges, tw, ws)
+    dw = np.diff(w_edge) / B
+    mT, _, cT = _bin_mean(tT, Th, t0, B, n)
+    tfine = t0 + B * (np.arange(n)[:, None] + (np.arange(20)[None, :] + 0.5) / 20)
+    ML = np.asarray(profiles["M_L"](tfine.ravel())).reshape(n, 20).mean(1)
+    Ta = np.asarray(profiles["T_a"](tfine.ravel())).reshape(n, 20).mean(1)
+    out = (mi, vi, ci, mi2, mw, cw, mw2, f1, f2, edges, dw, mT, cT, ML, Ta)
+    for a in out:
+        a.setflags(write=False)
+    return out
 
 
 def wrap_pi(x: np.ndarray) -> np.ndarray:
