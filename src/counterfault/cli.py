@@ -787,7 +787,7 @@ def diagnose(
         typer.Option(
             help="estimator of every hypothesis: auto (the plant's reduced model where it has"
             " one), reduced, generic (all of the plant's faults, onsets estimated), replay;"
-            " default: the scenario's [abduction] method"
+            " default: the scenario's \\[abduction] method"
         ),
     ] = None,
     as_json: Annotated[
