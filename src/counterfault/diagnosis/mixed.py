@@ -170,7 +170,10 @@ def explain_auto_cli(
     kw: dict[str, Any] = {}
     if ab is not None:
         kw = dict(
-            tolerances=dict(ab.priors), bin_width=ab.bin_width, adequacy_limit=ab.adequacy_limit
+            tolerances=dict(ab.priors),
+            bin_width=ab.bin_width,
+            adequacy_limit=ab.adequacy_limit,
+            method=ab.method,  # the scenario's estimator, as `diagnose` takes it
         )
     from counterfault.diagnosis.calibration_cache import default_folder
 
