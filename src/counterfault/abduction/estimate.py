@@ -84,6 +84,10 @@ def reduced_model(plant: Plant) -> ModuleType | None:
 METHODS = ("auto", "reduced", "generic", "replay")
 
 
+#: evaluations a reduced fit from a warm start may take before the closed-form start serves
+WARM_NFEV = 30
+
+
 def abduce_problem(
     plant: Plant,
     template: World,
@@ -105,6 +109,7 @@ def abduce_problem(
     fit_onsets: tuple[str, ...] = (),
     structure_limit: float = STRUCTURE_LIMIT,
     feature_cache: dict | None = None,
+    warm_start: Estimate | None = None,
 ) -> Estimate:
     """Estimate the factual plant from ``log`` (see :class:`Problem` for the arguments).
 
@@ -119,7 +124,12 @@ def abduce_problem(
     guess).  ``feature_cache``: a dict the caller owns for the fits of one log (a
     diagnosis fits many hypotheses to it): the reduced model's bin features, which depend
     on the log and the problem's settings but not on the hypothesis, are computed once per
-    distinct setting and kept there (keyed on everything they read).
+    distinct setting and kept there (keyed on everything they read).  ``warm_start``: an
+    estimate of the same log by the reduced model (a diagnosis' healthy fit) whose parameter
+    values start the reduced fit for up to :data:`WARM_NFEV` evaluations, the closed-form
+    start values where that does not converge (the hypotheses of one log share most of their
+    optimum: a healthy-like fit from the closed form spends about 170 evaluations in the
+    tau_C / k_r / eta_h valley, from the healthy fit 4-11 on the overheating log).
     """
     if method not in METHODS:
         raise AbductionError(f"method must be one of {list(METHODS)}, got {method!r}")
@@ -150,7 +160,7 @@ def abduce_problem(
         )
     simple = not problem.timed and not problem.fit_onsets
     if method == "reduced" or (method == "auto" and rm is not None and simple):
-        return _fit_reduced(problem, rm, feature_cache)
+        return _fit_reduced(problem, rm, feature_cache, warm_start)
     from counterfault.abduction import generic
 
     start = None
@@ -169,7 +179,9 @@ def abduce_problem(
     return generic.fit(problem, start=start, decouple=decouple)
 
 
-def _fit_reduced(problem: Problem, rm: ModuleType, cache: dict | None = None) -> Estimate:
+def _fit_reduced(
+    problem: Problem, rm: ModuleType, cache: dict | None = None, warm: Estimate | None = None
+) -> Estimate:
     """Fit the plant's reduced model to the log (see the module docstring)."""
     plant, template, nominal = problem.plant, problem.template, problem.nominal
     profiles, sensors, log = problem.profiles, problem.sensors, problem.log
@@ -249,6 +261,17 @@ def _fit_reduced(problem: Problem, rm: ModuleType, cache: dict | None = None) ->
         [math.log(start[n] / nominal[n]) for n in fitted]
         + [max(cands[f].magnitude, 1e-3) for f in additive]
     )
+    x_warm = None
+    if warm is not None and warm.method == "reduced":
+        ws = dict(start)
+        for n in fitted:
+            pe = warm.parameters.get(n)
+            if pe is not None and pe.estimate > 0 and math.isfinite(pe.estimate):
+                ws[n] = pe.estimate
+        x_warm = np.array(
+            [math.log(ws[n] / nominal[n]) for n in fitted]
+            + [max(cands[f].magnitude, 1e-3) for f in additive]
+        )
     # prior residuals in log space (sd of the uniform prior, relative)
     prior_idx = [j for j, n in enumerate(fitted) if n in priors and n not in linked_params]
     prior_sd = np.array([priors[fitted[j]].tolerance / math.sqrt(3.0) for j in prior_idx])
@@ -279,7 +302,16 @@ def _fit_reduced(problem: Problem, rm: ModuleType, cache: dict | None = None) ->
     # unbounded: trf with bounds stalls in the tau_C / k_r / eta_h valley (measured); an
     # additive fault estimated below zero is reported as 0 and inactive
     with one_blas_thread():
-        sol = least_squares(resid, x0, method="trf", x_scale="jac")
+        sol = None
+        if x_warm is not None:
+            # from the warm start for a few evaluations; the closed form where that did not
+            # converge (a real fault's optimum can be far from the healthy one: FMF1 at 30
+            # k_r0 took 104 evaluations from the healthy fit, 8 from the closed form)
+            sol = least_squares(resid, x_warm, method="trf", x_scale="jac", max_nfev=WARM_NFEV)
+            if sol.status <= 0:
+                sol = None
+        if sol is None:
+            sol = least_squares(resid, x0, method="trf", x_scale="jac")
     r = rm.residuals(values(sol.x), F)
     fit = {c: float(np.sqrt(np.mean(r[c] ** 2))) for c in channels}
     structure = {c: residual_structure(r[c]) for c in channels}

@@ -549,19 +549,23 @@ class _Ctx:
         faults = tuple(Fault(f, _guess(self.case, f), start) for f in H)
         return replace(self.healthy, faults=faults)
 
-    def fit(self, H: tuple[str, ...], lg: Any, cache: dict | None = None) -> Estimate:
+    def fit(
+        self, H: tuple[str, ...], lg: Any, cache: dict | None = None, warm: Any = None
+    ) -> Estimate:
         import warnings
 
         # a wrong hypothesis is often a degenerate fit (a ridge, a diverged trial world):
         # its numerical warnings are expected, recorded and said in the notes, not raised
         with warnings.catch_warnings(record=True) as caught, np.errstate(all="ignore"):
             warnings.simplefilter("always", RuntimeWarning)
-            est = self._fit(H, lg, cache)
+            est = self._fit(H, lg, cache, warm)
         if any(issubclass(w.category, RuntimeWarning) for w in caught):
             self.warned.add(H)
         return est
 
-    def _fit(self, H: tuple[str, ...], lg: Any, cache: dict | None = None) -> Estimate:
+    def _fit(
+        self, H: tuple[str, ...], lg: Any, cache: dict | None = None, warm: Any = None
+    ) -> Estimate:
         from counterfault.abduction.estimate import abduce_problem
 
         return abduce_problem(
@@ -575,21 +579,24 @@ class _Ctx:
             method=self.method,
             fit_onsets=H if self.fit_onsets else (),
             feature_cache=cache,
+            warm_start=warm,
             **self.common,
         )
 
     def fit_all(self, lg: Any, sets: Sequence[tuple[str, ...]], failed: dict) -> dict:
         out: dict[tuple[str, ...], Estimate] = {}
         cache: dict = {}  # the log's bin features, shared by its hypotheses' fits
-        for H in sets:
+        order = sorted(sets, key=len)  # the healthy fit first: it starts the others
+        for H in order:
             try:
-                out[H] = self.fit(H, lg, cache)
+                # the healthy fit's parameters start every other hypothesis' reduced fit
+                out[H] = self.fit(H, lg, cache, out.get(()))
             except AbductionError as exc:
                 if not H:
                     raise
                 failed[H] = str(exc)
             self.tick()
-        return out
+        return {H: out[H] for H in sets if H in out}
 
     def prior_tolerances(self) -> dict[str, float]:
         plant = self.plant
