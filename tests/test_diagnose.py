@@ -367,6 +367,49 @@ def test_a_three_tank_leak_is_found_with_its_onset():
     assert abs(onset - 200.0) <= max(3.0 * sd, 0.5)
 
 
+@pytest.mark.slow
+def test_a_pump_gain_loss_is_found_at_its_onset_when_the_healthy_parameters_are_off():
+    # the healthy parameters drawn within their priors (written out): judged at the prior
+    # centres, the onset grid put a pump-gain loss from 200 s at 26 s (a loss from the start
+    # stands in for the pump gain's offset) and the fit was not adequate; the second grid
+    # from the diagnosis' healthy fit finds it (about a minute on 2 cores)
+    import sys
+
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover
+        import tomli as tomllib
+    from counterfault.io.builtin import builtin_path
+    from counterfault.io.scenario import parse_scenario
+
+    data = tomllib.loads(builtin_path("three-tank").read_text())
+    data["faults"] = [{"id": "F_P1", "magnitude": 0.0125, "start": 200.0}]
+    data["duration"] = 600.0
+    data.pop("robustness", None)
+    case = parse_scenario(data).case()
+    drawn = {
+        "A": 0.018913, "S_n": 4.4605e-05, "az13": 0.49417, "az32": 0.51989, "az20": 0.52709,
+        "k_p1": 0.75075, "k_p2": 1.2367,
+    }  # fmt: skip
+    res = simulate(
+        case.plant,
+        [replace(case.factual, parameters={**case.factual.parameters, **drawn})],
+        controller=case.controller,
+        exogenous=case.exogenous,
+        options=replace(case.options, record_rate=10.0),
+        sensors=case.sensors,
+        seeds=(943883,),
+        nominal=case.nominal,
+    )
+    d = diagnose(case, Log.from_result(res, 0), max_faults=1, calibration_logs_n=3)
+    assert d.explained and d.map == ("F_P1",)
+    h = next(h for h in d.hypotheses if h.faults == ("F_P1",))
+    onset, sd = h.onsets["F_P1"]
+    assert abs(onset - 200.0) <= max(3.0 * sd, 0.5)
+    size, size_sd = h.sizes["F_P1"]
+    assert abs(size - 0.0125) <= 3.0 * size_sd
+
+
 def test_the_api_diagnoses_a_frame(fmf1, cal):
     import counterfault as cf
 

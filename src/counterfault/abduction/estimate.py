@@ -125,8 +125,8 @@ def abduce_problem(
     diagnosis fits many hypotheses to it): the reduced model's bin features, which depend
     on the log and the problem's settings but not on the hypothesis, are computed once per
     distinct setting and kept there (keyed on everything they read).  ``warm_start``: an
-    estimate of the same log by the reduced model (a diagnosis' healthy fit) whose parameter
-    values start the reduced fit for up to :data:`WARM_NFEV` evaluations, the closed-form
+    estimate of the same log (a diagnosis' healthy fit) whose parameter values start a second
+    onset grid of the generic fit, or the reduced fit for up to :data:`WARM_NFEV` evaluations, the closed-form
     start values where that does not converge (the hypotheses of one log share most of their
     optimum: a healthy-like fit from the closed form spends about 170 evaluations in the
     tau_C / k_r / eta_h valley, from the healthy fit 4-11 on the overheating log).
@@ -176,7 +176,7 @@ def abduce_problem(
             start = _fit_reduced(problem, rm)
         except (AbductionError, ValueError):
             start = None
-    return generic.fit(problem, start=start, decouple=decouple)
+    return generic.fit(problem, start=start, decouple=decouple, warm=warm_start)
 
 
 def _fit_reduced(

@@ -424,17 +424,20 @@ def _world(
 
 def _start_from(coords: _Coords, x0: np.ndarray, start: Estimate, problem: Problem) -> np.ndarray:
     """Start values from another estimate (the plant's reduced model: the fast path gives the
-    generic fit a start near its optimum).  Its effective values are split as this fit's
+    generic fit a start near its optimum; a diagnosis' healthy fit of the same log: the
+    onset grid then sees the healthy parameters already fitted).  Its effective values are split as this fit's
     coordinates are: a parameter a fault shifts takes the fault's healthy value."""
     x = x0.copy()
     linked = {fe.parameter: fe for fe in start.faults.values() if fe.parameter is not None}
     for j, (n, k) in enumerate(zip(coords.names, coords.kind, strict=True)):
-        if k == "log":
+        if k in ("log", "linear"):
             v = linked[n].healthy if n in linked else None
             if v is None and n in start.parameters:
                 v = start.parameters[n].estimate
-            if v is not None and v > 0 and math.isfinite(v):
+            if k == "log" and v is not None and v > 0 and math.isfinite(v):
                 x[j] = math.log(v / problem.nominal[n])
+            elif k == "linear" and v is not None and math.isfinite(v):
+                x[j] = v
         elif k == "fault" and n in start.faults and start.faults[n].active:
             m = start.faults[n].magnitude
             if math.isfinite(m) and m > coords.lower[j]:
@@ -442,9 +445,16 @@ def _start_from(coords: _Coords, x0: np.ndarray, start: Estimate, problem: Probl
     return np.clip(x, coords.lower, coords.upper)
 
 
-def fit(problem: Problem, start: Estimate | None = None, decouple: bool = True) -> Estimate:
+def fit(
+    problem: Problem,
+    start: Estimate | None = None,
+    decouple: bool = True,
+    warm: Estimate | None = None,
+) -> Estimate:
     """Estimate the factual plant of ``problem`` from its log (see the module docstring);
     ``start``: an estimate whose values start the fit (the plant's reduced model's);
+    ``warm``: another fit of the same log (a diagnosis' healthy one) whose parameters start a
+    second onset grid;
     ``decouple``: take the plant's substituted states from the log
     (:mod:`counterfault.abduction.decoupled`) where it declares them, else replay them."""
     from scipy.optimize import least_squares
@@ -562,29 +572,41 @@ def fit(problem: Problem, start: Estimate | None = None, decouple: bool = True) 
     starts = [x0]
     if onset_j:
         starts = _onset_starts(x0, coords, onset_j, simulate_set, prior_res, problem)
+        if warm is not None:
+            # the onset grid again with the healthy parameters of a fit of the same log: at the
+            # prior centres a fault from the start can stand in for a healthy parameter's
+            # offset (a three-tank pump-gain loss from 200 s was put at 26 s), from the fitted
+            # ones a fault's effect may be partly absorbed already (a level bias from 250 s
+            # went to 589 s): both grids' starts compete by their cost
+            xw = _start_from(coords, x0, warm, problem)
+            starts += _onset_starts(xw, coords, onset_j, simulate_set, prior_res, problem)
     bounded = bool(np.any(np.isfinite(coords.lower)) or np.any(np.isfinite(coords.upper)))
     box = (coords.lower, coords.upper) if bounded else (-np.inf, np.inf)
     with one_blas_thread():
-        # one start, or two (_onset_starts): each fitted whose starting cost is within a
-        # factor START_SPREAD of the best's (a start far up a ridge would spend hundreds of
-        # evaluations), the lower final cost kept
+        # one start, or several (_onset_starts, per onset grid): the one of least starting
+        # cost fitted in full, every other for at most OTHER_START_NFEV evaluations (a start
+        # far up a ridge would spend hundreds), the lower final cost kept and, where it
+        # stopped on that budget, fitted on from there
         c0 = [float(np.sum(resid(xs0) ** 2)) for xs0 in starts] if len(starts) > 1 else [0.0]
         sol = None
-        for xs0, c in sorted(zip(starts, c0, strict=True), key=lambda t: t[1]):
-            if sol is not None and c > START_SPREAD * min(c0):
-                continue
+        for rank, (xs0, _) in enumerate(sorted(zip(starts, c0, strict=True), key=lambda t: t[1])):
+            budget = problem.max_iterations if rank == 0 else OTHER_START_NFEV
             trial = least_squares(
+                resid, xs0, jac=jac, method="trf", x_scale="jac", bounds=box, max_nfev=budget
+            )
+            good = bool(np.all(np.isfinite(trial.x))) and (trial.status > 0 or rank > 0)
+            if sol is None or (good and trial.cost < sol.cost):
+                sol = trial
+        if sol is not None and sol.status == 0 and len(starts) > 1:
+            sol = least_squares(
                 resid,
-                xs0,
+                sol.x,
                 jac=jac,
                 method="trf",
                 x_scale="jac",
                 bounds=box,
                 max_nfev=problem.max_iterations,
             )
-            good = trial.status > 0 and bool(np.all(np.isfinite(trial.x)))
-            if sol is None or (good and (sol.status <= 0 or trial.cost < sol.cost)):
-                sol = trial
     assert sol is not None
     if sol.status <= 0 or not np.all(np.isfinite(sol.x)):
         raise AbductionError(
@@ -749,9 +771,9 @@ def _polish(x, resid, jac, coords: _Coords, steps: int = 3) -> tuple[np.ndarray,
 #: onset: a start far from the truth would take the local fit hundreds of steps)
 ONSET_GRID = 24
 #: the profiled onset grid gives a second start where its cost is below this share of the
-#: held grid's; a start is fitted where its cost is within START_SPREAD of the best start's
+#: held grid's; every start but the best is fitted for at most OTHER_START_NFEV evaluations
 PROFILE_GAIN = 0.5
-START_SPREAD = 2.0
+OTHER_START_NFEV = 25
 
 
 def _onset_starts(x0, coords, onset_j, simulate_set, prior_res, problem) -> list[np.ndarray]:
@@ -768,9 +790,9 @@ def _onset_starts(x0, coords, onset_j, simulate_set, prior_res, problem) -> list
     magnitude ``m* = -s.r(0) / s.s`` (at least 0 for a fault of one sign).  Where that cost
     is below :data:`PROFILE_GAIN` times the held one, a second start takes the profiled
     onset and the best of ``m*`` and a ladder of magnitudes below the guess; the caller fits
-    from each start of comparable cost and keeps the lower final cost (several faults
-    profiled one at a time each take the others' effect, which can make the second the
-    worse)."""
+    from each start (the others than the least costly on a budget) and keeps the lower final
+    cost (several faults profiled one at a time each take the others' effect, which can make
+    the second the worse)."""
     t_lo, t_hi = problem.t0, problem.t0 + problem.duration
     grid = t_lo + (t_hi - t_lo) * (np.arange(ONSET_GRID) + 0.5) / ONSET_GRID
     mag_of = {
