@@ -588,9 +588,13 @@ def test_a_gate_shaped_motor_fault_is_estimated_by_the_decoupled_model():
     from counterfault.scm.interventions import Fault
 
     sc = load_scenario("overheating")
-    sc = sc.model_copy(update={"duration": 300.0, "load": sc.load.model_copy(update={"time": 150.0})})
+    sc = sc.model_copy(
+        update={"duration": 300.0, "load": sc.load.model_copy(update={"time": 150.0})}
+    )
     case = sc.case()
-    log = truth_log(replace(case, factual=replace(case.factual, faults=(Fault("FMF4", 0.004),))), 1000.0)
+    log = truth_log(
+        replace(case, factual=replace(case.factual, faults=(Fault("FMF4", 0.004),))), 1000.0
+    )
     guess = replace(case, factual=replace(case.factual, faults=(Fault("FMF4", 0.002),)))
     est = abduce(guess, log, method="generic")
     assert est.adequate, est.fit

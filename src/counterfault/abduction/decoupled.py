@@ -236,7 +236,7 @@ def _sector_open_share(expr: Any, params: Mapping[str, float], chans: Mapping[st
         share = np.where(np.abs(dx) > 1e-12, np.diff(c) / dx, 0.0)
     still = np.abs(dx) <= 1e-12
     if still.any():  # no motion over the interval: the gate's value at its start
-        share[still] = (np.abs(_vector_functions()["wrap_pi"](x[:-1][still] - th0)) <= delta)
+        share[still] = np.abs(_vector_functions()["wrap_pi"](x[:-1][still] - th0)) <= delta
     return np.append(share, share[-1] if share.size else 0.0)
 
 

@@ -126,10 +126,11 @@ def abduce_problem(
     on the log and the problem's settings but not on the hypothesis, are computed once per
     distinct setting and kept there (keyed on everything they read).  ``warm_start``: an
     estimate of the same log (a diagnosis' healthy fit) whose parameter values start a second
-    onset grid of the generic fit, or the reduced fit for up to :data:`WARM_NFEV` evaluations, the closed-form
-    start values where that does not converge (the hypotheses of one log share most of their
-    optimum: a healthy-like fit from the closed form spends about 170 evaluations in the
-    tau_C / k_r / eta_h valley, from the healthy fit 4-11 on the overheating log).
+    onset grid of the generic fit, or the reduced fit for up to :data:`WARM_NFEV`
+    evaluations, the closed-form start values where that does not converge (the hypotheses
+    of one log share most of their optimum: a healthy-like fit from the closed form spends
+    about 170 evaluations in the tau_C / k_r / eta_h valley, from the healthy fit 4-11 on
+    the overheating log).
     """
     if method not in METHODS:
         raise AbductionError(f"method must be one of {list(METHODS)}, got {method!r}")

@@ -425,8 +425,9 @@ def _world(
 def _start_from(coords: _Coords, x0: np.ndarray, start: Estimate, problem: Problem) -> np.ndarray:
     """Start values from another estimate (the plant's reduced model: the fast path gives the
     generic fit a start near its optimum; a diagnosis' healthy fit of the same log: the
-    onset grid then sees the healthy parameters already fitted).  Its effective values are split as this fit's
-    coordinates are: a parameter a fault shifts takes the fault's healthy value."""
+    onset grid then sees the healthy parameters already fitted).  Its effective values are
+    split as this fit's coordinates are: a parameter a fault shifts takes the fault's healthy
+    value."""
     x = x0.copy()
     linked = {fe.parameter: fe for fe in start.faults.values() if fe.parameter is not None}
     for j, (n, k) in enumerate(zip(coords.names, coords.kind, strict=True)):
@@ -800,6 +801,15 @@ def _onset_starts(x0, coords, onset_j, simulate_set, prior_res, problem) -> list
         for j in onset_j
         if coords.names[j][len(ONSET) :] in coords.names
     }
+    seen: dict[bytes, np.ndarray] = {}
+
+    def run(xs: list[np.ndarray]) -> list[np.ndarray]:
+        # the second pass starts where the first did: its held grid is not simulated again
+        todo = [xi for xi in xs if xi.tobytes() not in seen]
+        for xi, r in zip(todo, simulate_set(todo) if todo else [], strict=True):
+            seen[xi.tobytes()] = r
+        return [seen[xi.tobytes()] for xi in xs]
+
     starts = []
     for profile in (False, True):
         x = x0.copy()
@@ -815,7 +825,7 @@ def _onset_starts(x0, coords, onset_j, simulate_set, prior_res, problem) -> list
             off = x.copy()
             if use_off:
                 off[m] = 0.0
-            rs = simulate_set([off, *xs] if use_off else xs)
+            rs = run([off, *xs] if use_off else xs)
             grid_rs = rs[1:] if use_off else rs
             held = [
                 float(np.sum(r**2) + np.sum(prior_res(xg) ** 2))
@@ -855,7 +865,7 @@ def _onset_starts(x0, coords, onset_j, simulate_set, prior_res, problem) -> list
                     trials.append(xt)
                 costs = [
                     float(np.sum(r**2) + np.sum(prior_res(xt) ** 2))
-                    for r, xt in zip(simulate_set(trials), trials, strict=True)
+                    for r, xt in zip(run(trials), trials, strict=True)
                 ]
                 x[m] = mags[int(np.argmin(costs))]
         if not profile or changed:

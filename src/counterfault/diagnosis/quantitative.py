@@ -567,13 +567,12 @@ def analyse(
                 reason = _pair_reason(
                     plant, a, b, norms[i], norms[j], cos, sin, struct_of, spread, level
                 )
-            pairs.append(
-                PairDistinguishability(a, b, cos, sin, size_a, size_b, ok, reason, cos_p)
-            )
+            pairs.append(PairDistinguishability(a, b, cos, sin, size_a, size_b, ok, reason, cos_p))
     late = {f: t for f, t in starts.items() if t > case.options.t0}
     if late:
         notes.append(
-            "onsets: " + ", ".join(f"{f} from {t:g} s" for f, t in late.items())
+            "onsets: "
+            + ", ".join(f"{f} from {t:g} s" for f, t in late.items())
             + "; every other fault from the start of the run"
         )
     notes.append(

@@ -188,7 +188,6 @@ def features(
     ti, i = ch["i"].t, ch["i"].values
     tw, w = ch["omega"].t, ch["omega"].values
     tth, th = ch["theta"].t, ch["theta"].values
-    tT, Th = ch["T_h"].t, ch["T_h"].values
     # The electrical equation holds sample by sample, so its bin means may be taken over any
     # subset of the voltage samples.  With a sector fault (FEF3) among the candidates, samples
     # whose measured angle lies within 3 sigma (noise and quantisation) of a sector edge are
@@ -213,14 +212,14 @@ def features(
     gc = np.nan_to_num(gc)
     # what does not depend on the sector choice: binned once per log and settings (a
     # diagnosis asks for both choices of every log; the same doubles either way)
-    key = (id(log), id(profiles["M_L"]), id(profiles["T_a"]), B, n, t0,
-           params["eps"], params["omega_C"])  # fmt: skip
+    ml, ta = profiles["M_L"], profiles["T_a"]
+    key = (id(log), id(ml), id(ta), B, n, t0, params["eps"], params["omega_C"])
     hit = _SHARED_MEMO.get(key)
-    if hit is not None and hit[0] is log and hit[1] is profiles["M_L"] and hit[2] is profiles["T_a"]:
+    if hit is not None and hit[0] is log and hit[1] is ml and hit[2] is ta:
         shared = hit[3]
     else:
         shared = _shared_bins(log, profiles, params, t0, B, n)
-        _SHARED_MEMO[key] = (log, profiles["M_L"], profiles["T_a"], shared)
+        _SHARED_MEMO[key] = (log, ml, ta, shared)
         while len(_SHARED_MEMO) > 8:
             _SHARED_MEMO.pop(next(iter(_SHARED_MEMO)))
     mi, vi, ci, mi2, mw, cw, mw2, f1, f2, edges, dw, mT, cT, ML, Ta = shared
