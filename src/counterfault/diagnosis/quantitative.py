@@ -309,7 +309,7 @@ def analyse(
     ``priors`` maps the uncertain healthy parameters to the relative half-width of their
     uniform priors (default: the plant's estimation priors, what a diagnosis without a healthy
     reference log fits; ``{}`` takes every parameter as known, the noise floor).  Each one's
-    sensitivity is measured in the same engine call; a fault's information is what remains
+    sensitivity is measured in the same engine calls; a fault's information is what remains
     after those parameters, weighted by their priors (Gaussian, sd = half-width / sqrt(3)),
     explain what they can: ``I_ff - I_fn (I_nn + P)^-1 I_nf``.
 
@@ -492,7 +492,7 @@ def analyse(
         if not np.array_equal(m[0], parts[0][0]):
             raise QuantitativeError(
                 "the sensitivity run's chunks do not share their noise (the healthy world"
-                " differs between engine calls); raise memory_budget to run them in one"
+                " differs between engine calls); a larger CHUNK_WORLDS runs them in one"
             )
         parts.append(m[1:])
     means = np.concatenate(parts)
