@@ -290,7 +290,7 @@ class _Iso:
         from counterfault.diagnosis.isolability import analyse_case
 
         sensors = [s.name for s in case.plant.sensors]
-        self.res = analyse_case(case, sensors=sensors, count_mso=False, onsets=onsets)
+        self.res = analyse_case(case, sensors=sensors, count_mso=False, onsets=onsets, rates=RATE)
         self.q = self.res.quantitative
         self.cands = cands
 

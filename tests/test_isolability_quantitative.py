@@ -81,6 +81,20 @@ def test_min_detectable_size_scales_with_duration_and_sigma(constant):
         share_u = s.channels["u"]
         want = s.mds / math.sqrt(share_u / 4.0 + (1.0 - share_u))
         assert q2.signature(f).mds == pytest.approx(want, rel=1e-9)
+    # a log kept at 1 kHz of the 10 kHz u and i sensors: a tenth of their samples a bin, the
+    # same trajectories, so mds' = mds / sqrt(sum_c share_c * r_c / R_c) exactly
+    q3 = analyse(case, faults=FAULTS, priors={}, rates=1000.0)
+    assert q3.rates["u"] == 1000.0 and q3.rates["omega"] == 1000.0
+    assert any("sample rates of the log" in n for n in q3.notes)
+    for f in FAULTS:
+        sh = constant.signature(f).channels
+        fast = sh["u"] + sh["i"]
+        want = constant.signature(f).mds / math.sqrt(fast / 10.0 + (1.0 - fast))
+        assert q3.signature(f).mds == pytest.approx(want, rel=1e-9)
+    with pytest.raises(QuantitativeError, match=r"rates\.u must be a rate > 0 Hz"):
+        analyse(case, faults=FAULTS, priors={}, rates={"u": 0.0})
+    with pytest.raises(QuantitativeError, match=r"rates: \['x'\] are not sensors"):
+        analyse(case, faults=FAULTS, priors={}, rates={"x": 1.0})
 
 
 def test_finite_difference_step_is_in_the_linear_range(constant):

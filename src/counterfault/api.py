@@ -814,6 +814,7 @@ def isolability(
     bin_seconds: float = 1.0,
     false_alarm: float = 0.01,
     detection: float = 0.99,
+    rates: float | Mapping[str, float] | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> IsolabilityResult:
     """Which faults ``sensors`` (default all of the plant's) can detect and tell apart:
@@ -823,7 +824,9 @@ def isolability(
     only) or a scenario (a Case, a Scenario, a built-in name, a file: the structural part for
     its plant, and, with ``quantitative``, the minimum detectable sizes and distinguishability
     for its experiment).  ``unknown_inputs`` are exogenous inputs not known to the diagnoser
-    (e.g. an unmeasured load)."""
+    (e.g. an unmeasured load); ``rates`` [Hz] the rate at which a log holds the sensors (one
+    number, or per sensor; at most each sensor's own, the default): the sizes of a log kept
+    slower than its sensors."""
     from counterfault.diagnosis.isolability import analyse_case, structural
 
     obj = _plant_or_case(target)
@@ -836,6 +839,7 @@ def isolability(
                 bin_seconds=bin_seconds,
                 false_alarm=false_alarm,
                 detection=detection,
+                rates=rates,
                 progress=progress,
             )
         from dataclasses import replace

@@ -719,6 +719,14 @@ def isolability(
     out_dir: Annotated[
         Path | None, typer.Option("--out", help="write isolability.json and isolability.md here")
     ] = None,
+    rate: Annotated[
+        float | None,
+        typer.Option(
+            "--rate",
+            help="sample rate [Hz] of the log the sizes are for (at most each sensor's own,"
+            " the default), e.g. 1000 for a log kept at 1 kHz",
+        ),
+    ] = None,
 ) -> None:
     """Which faults the sensors can detect and tell apart: structural classes, the isolability
     matrix, one-sensor suggestions; for a scenario also minimum detectable sizes and the
@@ -739,6 +747,7 @@ def isolability(
             target,
             sensors=names(sensors, "--sensors"),
             unknown_inputs=names(unknown_inputs, "--unknown-inputs") or (),
+            rates=rate,
             progress=cb,
         )
     with _user_errors():

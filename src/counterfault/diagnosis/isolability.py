@@ -254,11 +254,12 @@ def analyse_case(
     count_mso: bool = True,
     priors: Mapping[str, float] | None = None,
     onsets: float | Mapping[str, float] | None = None,
+    rates: float | Mapping[str, float] | None = None,
     progress: Any = None,
 ) -> IsolabilityResult:
     """The structural part for ``case``'s plant and sensors, and the quantitative part for its
-    experiment (:func:`counterfault.diagnosis.quantitative.analyse`, with its ``priors`` and
-    ``onsets``)."""
+    experiment (:func:`counterfault.diagnosis.quantitative.analyse`, with its ``priors``,
+    ``onsets`` and ``rates``: the log's sample rates)."""
     from dataclasses import replace
 
     from counterfault.diagnosis.quantitative import analyse
@@ -274,6 +275,7 @@ def analyse_case(
         structural_classes=res.classes,
         priors=priors,
         onsets=onsets,
+        rates=rates,
         progress=progress,
     )
     notes = list(res.notes)

@@ -187,7 +187,8 @@ class QuantitativeIsolability:
     (``onsets`` when each begins [s]);
     ``pairs`` every pair once; ``notes`` what the numbers rest on; ``priors`` the uncertain
     healthy parameters and the relative half-width of each one's uniform prior (the
-    estimator's), which the sizes and the distinguishability carry.
+    estimator's), which the sizes and the distinguishability carry; ``rates`` the rate [Hz]
+    at which each channel's samples are counted (the log's, at most the sensor's own).
     """
 
     scenario: str
@@ -205,9 +206,11 @@ class QuantitativeIsolability:
     weak_factor: float = WEAK_FACTOR
     priors: Mapping[str, float] = field(default_factory=dict)
     onsets: Mapping[str, float] = field(default_factory=dict)
+    rates: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "sigma", MappingProxyType(dict(self.sigma)))
+        object.__setattr__(self, "rates", MappingProxyType(dict(self.rates)))
         object.__setattr__(self, "priors", MappingProxyType(dict(self.priors)))
         object.__setattr__(self, "onsets", MappingProxyType(dict(self.onsets)))
         for what in ("channels", "faults", "pairs", "notes"):
@@ -237,6 +240,7 @@ class QuantitativeIsolability:
             "weak_factor": self.weak_factor,
             "channels": list(self.channels),
             "sigma": dict(self.sigma),
+            "rates": dict(self.rates),
             "priors": dict(self.priors),
             "onsets": dict(self.onsets),
             "faults": {s.fault: s.to_dict() for s in self.faults},
@@ -285,6 +289,32 @@ def _bin_means(
         return out / counts
 
 
+def _log_rates(
+    plant: Plant, used: Sequence[str], rates: float | Mapping[str, float] | None
+) -> dict[str, float]:
+    """The rate [Hz] the log holds each used sensor at: ``rates`` (one number, or per sensor),
+    capped at the sensor's own rate; the sensor's own where not given."""
+    own = {s: float(plant.sensor(s).rate) for s in used}
+    if rates is None:
+        return own
+    if isinstance(rates, bool) or not isinstance(rates, (int, float, Mapping)):
+        raise QuantitativeError(f"rates must be a number [Hz] or a map sensor -> Hz, got {rates!r}")
+    if isinstance(rates, (int, float)) and not (math.isfinite(rates) and rates > 0):
+        raise QuantitativeError(f"rates must be a rate > 0 Hz, got {rates!r}")
+    given = {s: rates for s in used} if isinstance(rates, (int, float)) else dict(rates)
+    names = [s.name for s in plant.sensors]
+    bad = [s for s in given if s not in names]
+    if bad:
+        raise QuantitativeError(f"rates: {bad} are not sensors of {plant.name}: {names}")
+    out = dict(own)
+    for s, r in given.items():
+        if isinstance(r, bool) or not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
+            raise QuantitativeError(f"rates.{s} must be a rate > 0 Hz, got {r!r}")
+        if s in out:
+            out[s] = min(own[s], float(r))
+    return out
+
+
 def analyse(
     case: Case,
     *,
@@ -298,6 +328,7 @@ def analyse(
     memory_budget: float = MEMORY_BUDGET,
     priors: Mapping[str, float] | None = None,
     onsets: float | Mapping[str, float] | None = None,
+    rates: float | Mapping[str, float] | None = None,
     progress: Any = None,
 ) -> QuantitativeIsolability:
     """The quantitative isolability of ``case``'s experiment (its reference, load, ambient,
@@ -316,7 +347,12 @@ def analyse(
     ``onsets`` [s]: when each fault begins (one time for all, or per fault); default the
     case's own start for a fault the scenario lists, else the start of the run.  A fault that
     begins mid-run is told from a healthy parameter by its onset, so its size with priors can
-    be far below that of the same fault present throughout."""
+    be far below that of the same fault present throughout.
+
+    ``rates`` [Hz]: the rate at which the log holds each sensor (one number for all, or per
+    sensor), at most the sensor's own; default each sensor's own rate.  A log kept at 1 kHz
+    of a 10 kHz sensor has a tenth of its samples, so its sizes are sqrt(10) times larger
+    where that channel carries the fault."""
     from counterfault.responsibility.analysis import simulate_comparison
 
     plant = case.plant
@@ -370,6 +406,7 @@ def analyse(
     if added:
         notes.append(f"sensor(s) {added} of the actuator command(s) added: the commands are known")
     used = used + added
+    log_rate = _log_rates(plant, used, rates)
     table = case.sensors.table(plant)
     sigma_eff: dict[str, float] = {}
     for k, s in enumerate(plant.sensors):
@@ -454,9 +491,11 @@ def analyse(
             continue
         channels.append(sname)
         rows.append(res.channels.index(sig))
-        n_per_rows.append(plant.sensor(sname).rate * widths)
+        n_per_rows.append(log_rate[sname] * widths)
         sigma_rows.append(sigma_eff[sname])
     control_rate = plant.sensor(plant.controlled).rate
+    if isinstance(rates, (int, float)):
+        control_rate = min(control_rate, float(rates))
     for a, sname in act_sensor.items():
         if sname is not None:
             continue
@@ -568,6 +607,16 @@ def analyse(
                     plant, a, b, norms[i], norms[j], cos, sin, struct_of, spread, level
                 )
             pairs.append(PairDistinguishability(a, b, cos, sin, size_a, size_b, ok, reason, cos_p))
+    slower = {c: r for c, r in log_rate.items() if c in channels and r < plant.sensor(c).rate}
+    if slower:
+        said = [
+            f"{c} {r:.4g} Hz (the sensor's {plant.sensor(c).rate:.4g})" for c, r in slower.items()
+        ]
+        notes.append(
+            "sample rates of the log: "
+            + ", ".join(said)
+            + ": fewer samples a bin than the sensor gives, larger sizes"
+        )
     late = {f: t for f, t in starts.items() if t > case.options.t0}
     if late:
         notes.append(
@@ -621,6 +670,7 @@ def analyse(
         notes=tuple(notes),
         priors={pn: float(dict(priors)[pn]) for pn in nuisance},
         onsets=starts,
+        rates={c: float(n_per_rows[k][0] / widths[0]) for k, c in enumerate(channels)},
     )
 
 
