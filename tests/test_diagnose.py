@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -120,6 +121,29 @@ def test_a_single_fault_is_isolated_among_the_pairs(case, cal, fmf1):
     d = diagnose(case, fmf1[1], max_faults=2, calibration=cal)
     # 1 healthy + 6 single + 15 pairs among the six faults the reduced model can size
     _check_fmf1(case, d, 22)
+
+
+def test_a_sector_brush_drop_below_the_bin_mean_bound_is_found_by_the_gate_contrast(case, cal):
+    # FEF3 = 20 mV, about half its minimum detectable size in 1 s bin means of a 1 kHz log
+    # (38 mV: the bin mean sees the drop only through the sector's share of a turn, 1/18); the
+    # voltage balance inside the sector minus outside sees it whole, against the protocol's
+    # healthy contrast measured on the calibration logs (their leave-one-out offsets judged
+    # the calibration's own logs)
+    assert set(cal.offsets) == {"gate", "gate_var"}
+    off = np.array(cal.offsets["gate"])
+    assert off.size == 300 and np.isfinite(off[5:]).all()
+    _, log = _run(case, [Fault("FEF3", 0.02)], seed=23)
+    d = diagnose(case, log, max_faults=2, calibration=cal)
+    assert d.detection.detected and d.explained and d.map == ("FEF3",), d.hypotheses[:3]
+    top = d.hypotheses[0]
+    size, sd = top.sizes["FEF3"]
+    assert abs(size - 0.02) <= 3.0 * sd and sd < 0.002  # 20 mV to within 3 sd, sd under 2 mV
+    assert d.marginals["FEF2"] < 0.05  # a constant drop would shift every sample alike
+    # the gate channel is fitted (298 bins after the 2 s start-up) and white at the answer:
+    # its normalised RMS residual within 0.8-1.25 (chi-square with ~298 dof: sd ~0.04)
+    fit = d.estimates["FEF3"].fit
+    assert "g" in fit and 0.8 < fit["g"] < 1.25, fit
+    assert any("sector-gate contrast" in n for n in d.notes)
 
 
 def test_a_log_from_outside_the_model_is_not_explained(case, cal):

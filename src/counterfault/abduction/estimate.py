@@ -110,6 +110,7 @@ def abduce_problem(
     structure_limit: float = STRUCTURE_LIMIT,
     feature_cache: dict | None = None,
     warm_start: Estimate | None = None,
+    protocol_offsets: Mapping[str, Any] | None = None,
 ) -> Estimate:
     """Estimate the factual plant from ``log`` (see :class:`Problem` for the arguments).
 
@@ -152,6 +153,7 @@ def abduce_problem(
         max_iterations,
         tuple(fit_onsets),
         structure_limit,
+        dict(protocol_offsets or {}),
     )
     rm = reduced_model(plant)
     if method == "reduced" and rm is None:
@@ -218,7 +220,11 @@ def _fit_reduced(
         u0[plant.actuator] = 0.0
         init = {s: float(plant.initial[s](nominal, u0)) for s in plant.state_names}
     sig, quanta = _sensor_table(plant, sensors)
-    sector = any(f.id in getattr(rm, "SECTOR_FAULTS", ()) for f in template.faults)
+    # with protocol offsets (the sector gate's) every hypothesis reads the sector features, so
+    # that all of one diagnosis fit the same data
+    sector = bool(problem.protocol_offsets) or any(
+        f.id in getattr(rm, "SECTOR_FAULTS", ()) for f in template.faults
+    )
     key = (
         id(log),
         sector,
@@ -251,6 +257,8 @@ def _fit_reduced(
         )
         if cache is not None:
             cache[key] = (log, dict(profiles), F)
+    if problem.protocol_offsets and hasattr(rm, "with_offsets"):
+        F = rm.with_offsets(F, problem.protocol_offsets)
     cands = {f.id: f for f in template.faults}
     links = {fid: rm.LINKS[fid] for fid in cands if fid in rm.LINKS}
     linked_params = {par for par, _ in links.values()}
@@ -288,7 +296,7 @@ def _fit_reduced(
                 v[n] = float(xi)
         return v
 
-    channels = tuple(rm.CHANNELS)
+    channels = tuple(rm.residuals(values(x0), F))  # rm.CHANNELS, and any the offsets add
 
     def resid(x: np.ndarray) -> np.ndarray:
         # a trial step far out (a log the model cannot explain) must not overflow: effective
@@ -412,7 +420,14 @@ def _fit_reduced(
         prior_chi2=float(np.sum((sol.x[prior_idx] / prior_sd) ** 2)) if prior_idx else 0.0,
         n_data=int(n_data),
         information=Jm.T @ Jm,
+        patterns=_patterns(rm, v, F),
     )
+
+
+def _patterns(rm: ModuleType, v: Mapping[str, float], F: Any) -> dict[str, np.ndarray]:
+    gp = getattr(rm, "gate_pattern", None)
+    g = None if gp is None else gp(v, F)
+    return {} if g is None else {"gate": g}
 
 
 def abduce(case: Any, log: Any, *, healthy_log: Any = None, **kw: Any) -> Estimate:

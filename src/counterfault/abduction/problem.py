@@ -142,6 +142,9 @@ class Estimate:
     prior_chi2: float = math.nan
     n_data: int = 0
     information: np.ndarray | None = field(default=None, repr=False, compare=False)
+    #: what the reduced model's extra channels show at the MAP before any protocol offset
+    #: (the motor: "gate", its sector-gate contrast per bin), for a calibration to average
+    patterns: Mapping[str, np.ndarray] = field(default_factory=dict, repr=False, compare=False)
     #: channel -> the structure of its normalised residuals over time (residual_structure:
     #: about 1 for white residuals), and the largest accepted
     structure: Mapping[str, float] = field(default_factory=dict)
@@ -676,6 +679,10 @@ class Problem:
     fit_onsets: tuple[str, ...] = ()
     #: the largest accepted residual structure per channel (:func:`residual_structure`)
     structure_limit: float = STRUCTURE_LIMIT
+    #: what this test protocol leaves in a reduced model's extra channels on a healthy plant
+    #: (measured on the calibration's simulated healthy logs; the motor: the sector-gate
+    #: contrast, ``{"gate": per bin, "gate_var": its variance}``); empty: those channels unused
+    protocol_offsets: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fit_onsets", tuple(self.fit_onsets))

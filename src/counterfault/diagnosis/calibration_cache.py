@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 #: bump when the stored format or the meaning of a stored field changes
-FORMAT = 1
+FORMAT = 2
 
 
 def default_folder() -> Path:
@@ -147,6 +147,9 @@ def load(folder: Path, k: str) -> tuple[dict[str, Any], Path] | None:
             "nominal": {str(n): float(v) for n, v in c["nominal"].items()},
             "healthy_rms": float(c.get("healthy_rms", 0.0)),
             "healthy_structure": float(c.get("healthy_structure", 0.0)),
+            "offsets": {
+                str(n): tuple(float(x) for x in v) for n, v in c.get("offsets", {}).items()
+            },
         }
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return None
@@ -172,6 +175,7 @@ def store(folder: Path, k: str, desc: dict[str, Any], cal: Any, seconds: float) 
             "nominal": dict(cal.nominal),
             "healthy_rms": cal.healthy_rms,
             "healthy_structure": cal.healthy_structure,
+            "offsets": {n: [_num(x) for x in v] for n, v in cal.offsets.items()},
         },
         "described": desc,
     }

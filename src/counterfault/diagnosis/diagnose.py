@@ -426,8 +426,16 @@ class Calibration:
     nominal: Mapping[str, float]
     healthy_rms: float = 0.0
     healthy_structure: float = 0.0
+    #: what the protocol's healthy logs leave in the estimator's extra channels (the motor's
+    #: sector-gate contrast per bin and its variance: ``Problem.protocol_offsets``)
+    offsets: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        object.__setattr__(
+            self,
+            "offsets",
+            MappingProxyType({k: tuple(float(x) for x in v) for k, v in self.offsets.items()}),
+        )
         object.__setattr__(self, "statistics", tuple(float(v) for v in self.statistics))
         object.__setattr__(self, "alternatives", tuple(self.alternatives))
         object.__setattr__(self, "nominal", MappingProxyType(dict(self.nominal)))
@@ -517,6 +525,7 @@ class _Ctx:
             bin_width=bin_width,
             adequacy_limit=adequacy_limit,
             band_samples=8,
+            protocol_offsets={},
         )
         self.profiles = case.exogenous.profiles(plant)
         self.healthy = replace(case.factual, faults=(), name="healthy")
@@ -631,8 +640,12 @@ def _calibrate(ctx: _Ctx, n: int, rate: float, false_alarm: float) -> Calibratio
         )
     cal = calibration_logs(replace(ctx.case, nominal=ctx.nominal), ctx.prior_tolerances(), n, rate)
     ctx.tick()
+    offsets, loo = _protocol_offsets(ctx, cal)
     raw, s2s, rms, shape = [], [], [], []
-    for lg in cal:
+    for j, lg in enumerate(cal):
+        # each log judged with the offsets of the others (leave one out): its own noise is
+        # not in the offset it is judged against, as it is not for a log to be diagnosed
+        ctx.common["protocol_offsets"] = loo[j] if loo else {}
         fits = ctx.fit_all(lg, [(), *ctx.singles], {})
         raw.append(_glr(fits))
         h = fits[()]
@@ -640,6 +653,7 @@ def _calibrate(ctx: _Ctx, n: int, rate: float, false_alarm: float) -> Calibratio
         rms.append(max(h.fit.values(), default=0.0))
         shape.append(max((v for v in h.structure.values() if math.isfinite(v)), default=0.0))
     del cal
+    ctx.common["protocol_offsets"] = {}
     s2 = max(1.0, float(np.mean(s2s)))
     stats = [r / s2 for r in raw]
     thr, how = _threshold(stats, false_alarm, len(ctx.singles))
@@ -653,7 +667,45 @@ def _calibrate(ctx: _Ctx, n: int, rate: float, false_alarm: float) -> Calibratio
         ctx.nominal,
         float(max(rms)),
         float(max(shape)),
+        offsets,
     )
+
+
+def _protocol_offsets(ctx: _Ctx, logs: Sequence[Any]) -> tuple[dict, list[dict]]:
+    """What the healthy fits of the calibration logs leave in the estimator's extra channels
+    (``Estimate.patterns``; the motor's sector-gate contrast, measured only with a sector
+    candidate), averaged per bin: the offsets with the variance of their mean, and for each
+    log those of the others.  Empty where the estimator has no such channel."""
+    from counterfault.abduction.estimate import reduced_model
+
+    rm = reduced_model(ctx.plant)
+    sector = set(getattr(rm, "SECTOR_FAULTS", ())) & set(ctx.cands) if rm is not None else set()
+    if ctx.method not in ("auto", "reduced") or not sector or len(logs) < 3:
+        return {}, []
+    pats = []
+    for lg in logs:
+        ctx.common["protocol_offsets"] = {"gate": None}  # sector features, no channel yet
+        try:
+            pats.append(np.asarray(ctx.fit((), lg).patterns["gate"], dtype=float))
+        except (AbductionError, KeyError):
+            return {}, []
+        finally:
+            ctx.common["protocol_offsets"] = {}
+    P = np.vstack(pats)
+    n = P.shape[0]
+
+    def summary(rows: np.ndarray) -> dict[str, tuple[float, ...]]:
+        k = np.sum(np.isfinite(rows), axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            m = np.nansum(rows, axis=0) / k
+            var = np.nansum((rows - m) ** 2, axis=0) / np.maximum(k - 1, 1) / k
+        ok = k >= 2
+        return {
+            "gate": tuple(np.where(ok, m, np.nan)),
+            "gate_var": tuple(np.where(ok, var, np.nan)),
+        }
+
+    return summary(P), [summary(np.delete(P, j, axis=0)) for j in range(n)]
 
 
 def _one_blas_thread(fn: _F) -> _F:
@@ -817,6 +869,14 @@ def diagnose(
         raise DiagnosisError(
             "calibration: made for other healthy-value priors or candidates than this diagnosis"
             " (calibrate with the same case, healthy_log and method)"
+        )
+    if calibration.offsets:
+        ctx.common["protocol_offsets"] = {k: np.asarray(v) for k, v in calibration.offsets.items()}
+        notes.append(
+            "the sector-gate contrast of the voltage balance is fitted against the protocol's"
+            " healthy one (measured on the calibration's healthy logs; at a constant speed a"
+            " 1 kHz log samples fixed angles, and the loop's response to the encoder is locked"
+            " to them)"
         )
     s2 = calibration.chi2_scale
     if s2 > 1.0:

@@ -30,7 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: residual channels of the fit (sensor names of the motor)
+#: residual channels of the fit (sensor names of the motor); with the protocol's healthy gate
+#: contrast (:func:`with_offsets`) also "g", the voltage balance inside the sector minus outside
 CHANNELS = ("u", "i", "T_h")
 
 #: quantities the fit can estimate: plant parameters (effective values) and additive faults
@@ -106,6 +107,59 @@ class Features:
     T_ref: float
     Tw0: float
     Th0: float
+    # the sector-gate contrast (with a sector candidate): per bin, the mean of u, i and omega
+    # over the samples inside the sector minus that outside, the contrast's standard error,
+    # the bins that hold enough of both; ``goff`` / ``gvar`` the protocol's healthy contrast
+    # of the voltage balance and its variance (from the calibration's healthy logs: the
+    # channel "g" is fitted only with them)
+    gdu: np.ndarray | None = None
+    gdi: np.ndarray | None = None
+    gdw: np.ndarray | None = None
+    gsig: np.ndarray | None = None
+    use_g: np.ndarray | None = None
+    goff: np.ndarray | None = None
+    gvar: np.ndarray | None = None
+
+
+#: fewest samples inside (and outside) the sector for a bin's gate contrast
+GATE_MIN_SAMPLES = 5
+
+
+def with_offsets(F: Features, offsets: Mapping[str, object]) -> Features:
+    """``F`` with the protocol's healthy gate contrast (``offsets["gate"]``, per bin [V], and
+    ``offsets["gate_var"]`` its variance [V^2]) set, so that the fit carries the channel
+    "g"; ``F`` itself where there is none or ``F`` has no sector features."""
+    off = offsets.get("gate")
+    if off is None or F.gdu is None:
+        return F
+    from dataclasses import replace
+
+    n = F.gdu.size
+    goff = np.asarray(off, dtype=float)
+    gvar = np.asarray(offsets.get("gate_var", np.zeros(n)), dtype=float)
+    if goff.shape != (n,) or gvar.shape != (n,):
+        raise ValueError(
+            f"the protocol's gate offsets hold {goff.size} bins, the log {n}: calibrate for"
+            " this test's duration and bin width"
+        )
+    use_g = F.use_g & np.isfinite(goff) & np.isfinite(gvar)
+    return replace(F, goff=np.nan_to_num(goff), gvar=np.nan_to_num(gvar), use_g=use_g)
+
+
+def gate_pattern(v: Mapping[str, float], F: Features) -> np.ndarray | None:
+    """The gate contrast of the voltage balance under the values ``v``, per bin [V]: what
+    the brush drop inside the sector (FEF3) adds, plus what the protocol leaves on a healthy
+    motor (NaN where a bin has too few samples; None without sector features).  At 2000 rpm
+    a 1 kHz log samples 30 fixed angles a turn, and the position loop's response to the
+    encoder's quantum is locked to them: the healthy contrast is about 5 mV, the same on every
+    healthy log of the protocol (4.6-5.4 mV over five parameter draws, 0.6 mV standard error
+    each), so the calibration measures it and the fit subtracts it."""
+    if F.gdu is None:
+        return None
+    hid = hidden(v, F)
+    R = v["R0"] * (1.0 + v["alpha_cu"] * (hid["T_w"] - F.T_ref))
+    out = F.gdu - R * F.gdi - v["k"] * F.gdw
+    return np.where(F.use_g, out, np.nan)
 
 
 def _held_index(t_src: np.ndarray, t: np.ndarray) -> np.ndarray | slice:
@@ -234,6 +288,31 @@ def features(
             raise ValueError(
                 f"channel {name!r} has no sample in the bin at t = {t0 + B * empty[0]:g} s"
             )
+    gate = {}
+    if sector:
+        gk = g[keep] > 0.5
+        ek = u[keep] - params["R0"] * i_u[keep] - params["k"] * w_u[keep]
+        parts = {}
+        for side, m in (("in", gk), ("out", ~gk)):
+            tt = tk[m]
+            mu_, _, c_ = _bin_mean(tt, u[keep][m], t0, B, n)
+            mi_, _, _ = _bin_mean(tt, i_u[keep][m], t0, B, n)
+            mw_, _, _ = _bin_mean(tt, w_u[keep][m], t0, B, n)
+            _, ve_, _ = _bin_mean(tt, ek[m], t0, B, n)
+            parts[side] = (mu_, mi_, mw_, ve_, c_)
+        (ui, ii, wi, vi_, ci_), (uo, io, wo, vo_, co_) = parts["in"], parts["out"]
+        use_g = (ci_ >= GATE_MIN_SAMPLES) & (co_ >= GATE_MIN_SAMPLES) & (np.arange(n) * B >= skip)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            gsig = np.sqrt(vi_ / ci_ + vo_ / co_)
+            floor = max(sigma.get("u", 0.0), 1e-4) * np.sqrt(1.0 / ci_ + 1.0 / co_)
+            gsig = np.maximum(gsig, floor)
+        gate = dict(
+            gdu=np.where(use_g, ui - uo, 0.0),
+            gdi=np.where(use_g, ii - io, 0.0),
+            gdw=np.where(use_g, wi - wo, 0.0),
+            gsig=np.where(use_g, gsig, 1.0),
+            use_g=use_g,
+        )
     s_u, s_i, s_T = sigma.get("u", 0.0), sigma.get("i", 0.0), sigma.get("T_h", 0.0)
     # the electrical residual's spread: u and R i vary together within a bin (the controller
     # moves both), so the bin's standard error is that of u - R0 i, not of u alone
@@ -272,6 +351,7 @@ def features(
         float(params["T_ref"]),
         Tw0,
         Th0,
+        **gate,
     )
 
 
@@ -405,7 +485,11 @@ def predict(v: Mapping[str, float], F: Features) -> dict[str, tuple[np.ndarray, 
     R = v["R0"] * (1.0 + v["alpha_cu"] * (hid["T_w"] - F.T_ref))
     u_model = R * F.ie + v["k"] * F.we + v.get("FEF2", 0.0) + v.get("FEF3", 0.0) * F.gc
     torque = F.ML + v["tau_C"] * F.f1 + v["tau_S"] * F.f2 + v["k_r"] * F.w + v["J"] * F.dw
-    return {"u": (F.u, u_model), "i": (F.i, torque / v["k"]), "T_h": (F.Th, hid["T_h"])}
+    out = {"u": (F.u, u_model), "i": (F.i, torque / v["k"]), "T_h": (F.Th, hid["T_h"])}
+    if F.goff is not None:  # the gate contrast: the drop inside the sector, over the healthy one
+        g_model = R * F.gdi + v["k"] * F.gdw + F.goff + v.get("FEF3", 0.0)
+        out["g"] = (F.gdu, g_model)
+    return out
 
 
 def residuals(v: Mapping[str, float], F: Features) -> dict[str, np.ndarray]:
@@ -415,7 +499,11 @@ def residuals(v: Mapping[str, float], F: Features) -> dict[str, np.ndarray]:
         "u": ((p["u"][0] - p["u"][1]) / F.sig_u)[F.use_u],
         "i": ((p["i"][0] - p["i"][1]) / F.sig_i)[F.use],
         "T_h": (p["T_h"][0] - p["T_h"][1]) / F.sig_T,
-    }
+    } | (
+        {}
+        if "g" not in p
+        else {"g": ((p["g"][0] - p["g"][1]) / np.sqrt(F.gsig**2 + F.gvar))[F.use_g]}
+    )
 
 
 def start_values(F: Features, nominal: Mapping[str, float], fit: list[str]) -> dict[str, float]:
