@@ -380,21 +380,38 @@ def _metrics(recs: list[dict], iso: _Iso, cands: list[str], emds: dict | None = 
             }
             for kind in ("single", "double")
         }
-    out["detection_rate_at_1x_mds_or_more"] = _rate([r["detected"] for r in faulty])
+    # the targets' logs: every fault at 1x its MDS or more (the issue's 1-10x); a fault capped
+    # below its MDS by the plant's range (CAPS) is scored apart
+    at1 = [r for r in faulty if min(r["ratio"].values()) >= 1.0 - 1e-9]
+    below = [r for r in faulty if r not in at1]
+    out["below_mds"] = {
+        "n": len(below),
+        "by_truth": {
+            k: sum("+".join(r["truth"]) == k for r in below)
+            for k in sorted({"+".join(r["truth"]) for r in below})
+        },
+        "detection": _rate([r["detected"] for r in below]),
+    }
+    out["detection_rate_at_1x_mds_or_more"] = _rate([r["detected"] for r in at1])
+    out["detection_rate_all_sizes"] = _rate([r["detected"] for r in faulty])
     out["detection_by_fault"] = {
         f: _rate([r["detected"] for r in single if r["truth"] == [f]]) for f in cands
     }
-    out["mean_posterior_true_set"] = _rate([r["p_true"] for r in faulty])
-    iso_sel = [r for r in faulty if iso.isolable_set(frozenset(r["truth"]))]
-    out["mean_posterior_true_set_isolable"] = {
-        "n": len(iso_sel),
-        "value": _rate([r["p_true"] for r in iso_sel]),
-    }
-    out["exact_set_accuracy"] = {
-        "healthy": _rate([r["map"] == [] for r in healthy]),
-        "single": _rate([r["map"] == r["truth"] for r in single]),
-        "double": _rate([r["map"] == r["truth"] for r in double]),
-    }
+    out["mean_posterior_true_set"] = _rate([r["p_true"] for r in at1])
+    out["mean_posterior_true_set_all_sizes"] = _rate([r["p_true"] for r in faulty])
+    for tag, sel in (("", at1), ("_all_sizes", faulty)):
+        iso_sel = [r for r in sel if iso.isolable_set(frozenset(r["truth"]))]
+        out["mean_posterior_true_set_isolable" + tag] = {
+            "n": len(iso_sel),
+            "value": _rate([r["p_true"] for r in iso_sel]),
+        }
+        out["exact_set_accuracy" + tag] = {
+            "healthy": _rate([r["map"] == [] for r in healthy]),
+            "single": _rate([r["map"] == r["truth"] for r in sel if r["kind"] == "single"]),
+            "double": _rate([r["map"] == r["truth"] for r in sel if r["kind"] == "double"]),
+            "n_single": sum(r["kind"] == "single" for r in sel),
+            "n_double": sum(r["kind"] == "double" for r in sel),
+        }
     sens, prec = {}, {}
     for f in cands:
         tp = sum(1 for r in faulty if f in r["truth"] and r["map"] and f in r["map"])
@@ -419,14 +436,15 @@ def _metrics(recs: list[dict], iso: _Iso, cands: list[str], emds: dict | None = 
         conf[r["truth"][0]][col] += 1
     out["confusion_single"] = conf
     # calibration of the marginals over the in-model logs
-    ps, ys = [], []
-    for r in inmodel:
-        for f in cands:
-            ps.append(r["marginals"].get(f, 0.0))
-            ys.append(1.0 if f in r["truth"] else 0.0)
-    p, y = np.array(ps), np.array(ys)
-    out["brier_marginals"] = float(np.mean((p - y) ** 2)) if p.size else None
-    out["ece_marginals"] = _ece(p, y)
+    for tag, sel in (("", healthy + at1), ("_all_sizes", inmodel)):
+        ps, ys = [], []
+        for r in sel:
+            for f in cands:
+                ps.append(r["marginals"].get(f, 0.0))
+                ys.append(1.0 if f in r["truth"] else 0.0)
+        p, y = np.array(ps), np.array(ys)
+        out["brier_marginals" + tag] = float(np.mean((p - y) ** 2)) if p.size else None
+        out["ece_marginals" + tag] = _ece(p, y)
     out["coverage_credible_90"] = _rate([r["cred90"] for r in inmodel])
     out["coverage_credible_95"] = _rate([r["cred95"] for r in inmodel])
     rel, z, onset_err = [], [], []
@@ -544,15 +562,19 @@ def _estimator_mds(case, cal, args) -> dict[str, float]:
     return {h.faults[0]: math.sqrt(lam) * h.sizes[h.faults[0]][1] for h in d.hypotheses if h.faults}
 
 
-#: a linked fault (one that shifts a parameter) is held to this share of its parameter's
-#: nominal value: beyond it the world leaves the engine's step (FEF1 at 10 x the estimator's
-#: MDS, +2.1 ohm, puts the electrical pole beyond the RK4 bound at dt = 1e-4 s)
-LINKED_CAP = 0.5
-#: the faults held so (the electrical ones: resistance and magnet)
-CAPPED = ("FEF1", "FEF4")
+#: the largest size of a linked fault (one that shifts a parameter), as a share of that
+#: parameter's nominal value, that keeps the motor in the engine's and the plant's range:
+#: FEF1 at +2.1 ohm (10x its MDS) puts the electrical pole beyond the RK4 bound at dt = 1e-4 s,
+#: +2 R0 (0.6 ohm, 2.8x its MDS) does not; FEF4 at 50 % of k already drives the voltage to
+#: its 24 V limit on the load step and some worlds diverge thermally, so a demagnetisation at
+#: or beyond its MDS without a healthy reference log (71 % of k) is outside the plant
+CAPS = {"FEF1": 2.0, "FEF4": 0.5}
 
 
 def _sizes(rng, faults, iso, args, case, emds) -> tuple[dict, dict]:
+    """Each fault's size, log-uniform in 1-10x its MDS, or up to its cap where that is lower
+    (a cap below the MDS gives the cap itself: a log below the detectable size, scored apart
+    from the targets' logs)."""
     from counterfault.abduction.estimate import reduced_model
 
     rm = reduced_model(case.plant)
@@ -562,10 +584,14 @@ def _sizes(rng, faults, iso, args, case, emds) -> tuple[dict, dict]:
         base = iso.mds(f)
         if args.sizes == "estimator":
             base = max(base, emds.get(f, base))
-        r = float(np.exp(rng.uniform(0.0, math.log(10.0))))
-        sizes[f] = r * base
-        if f in links and f in CAPPED:
-            sizes[f] = min(sizes[f], LINKED_CAP * abs(case.nominal[links[f][0]]))
+        hi = 10.0
+        if f in links and f in CAPS:
+            hi = min(hi, CAPS[f] * abs(case.nominal[links[f][0]]) / base)
+        if hi >= 1.0:
+            sizes[f] = float(np.exp(rng.uniform(0.0, math.log(hi)))) * base
+        else:
+            rng.uniform()  # the same draws follow whatever the cap
+            sizes[f] = hi * base
         ratio[f] = sizes[f] / iso.mds(f)
     return sizes, ratio
 
@@ -875,8 +901,14 @@ def _table(out: dict) -> list[str]:
         f"  detection by size/estimator MDS: {m.get('detection_by_size_over_estimator_mds')}",
         f"  at >= 1x the estimator's MDS: {m.get('at_1x_estimator_mds_or_more')}",
         f"  detection by fault: {m['detection_by_fault']}",
-        f"  mean posterior of the true set (all faulty logs): {m['mean_posterior_true_set']}",
+        "  the targets' logs hold every fault at >= 1x its MDS; below it (capped by the"
+        f" plant's range): {m['below_mds']}",
+        f"  mean posterior of the true set: {m['mean_posterior_true_set']} (all sizes:"
+        f" {m['mean_posterior_true_set_all_sizes']})",
         f"  exact-set accuracy: {m['exact_set_accuracy']}",
+        f"  exact-set accuracy, all sizes: {m['exact_set_accuracy_all_sizes']}",
+        f"  detection, all sizes: {m['detection_rate_all_sizes']}; ECE, all sizes:"
+        f" {m['ece_marginals_all_sizes']}",
         f"  sensitivity: {m['sensitivity']}",
         f"  precision: {m['precision']}",
         f"  Brier {m['brier_marginals']}, ECE {m['ece_marginals']}, coverage of the 90 %"

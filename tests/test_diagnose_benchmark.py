@@ -49,3 +49,24 @@ def test_calibration_error_and_rates(bench):
     assert bench._ece(p, y) == pytest.approx(0.0, abs=1e-12)
     assert bench._ece(np.full(10, 0.9), np.zeros(10)) == pytest.approx(0.9)
     assert bench._rate([]) is None and bench._rate([True, False]) == 0.5
+
+
+def test_sizes_are_1_to_10x_the_mds_or_up_to_the_plants_range(bench):
+    from types import SimpleNamespace
+
+    from counterfault.io.scenario import load_scenario
+
+    case = load_scenario("overheating").case()
+    R0, k = case.nominal["R0"], case.nominal["k"]
+    mds = {"FEF1": 0.2, "FEF4": 0.9 * k, "FMF1": 4e-6}
+    iso = SimpleNamespace(mds=mds.__getitem__)
+    args = SimpleNamespace(sizes="mds")
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        sizes, ratio = bench._sizes(rng, ["FEF1", "FEF4", "FMF1"], iso, args, case, {})
+        # FEF1: up to its cap, 2 R0 (2.99x the MDS here), never below the MDS
+        assert 1.0 <= ratio["FEF1"] <= bench.CAPS["FEF1"] * R0 / 0.2 + 1e-12
+        # FEF4: its cap (half of k) is below its MDS: the cap itself, a log below the MDS
+        assert sizes["FEF4"] == pytest.approx(bench.CAPS["FEF4"] * k, rel=1e-12)
+        assert ratio["FEF4"] < 1.0
+        assert 1.0 <= ratio["FMF1"] <= 10.0
