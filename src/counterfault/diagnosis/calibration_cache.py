@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 #: bump when the stored format or the meaning of a stored field changes
-FORMAT = 2
+FORMAT = 3
 
 
 def default_folder() -> Path:

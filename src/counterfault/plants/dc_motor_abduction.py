@@ -13,7 +13,8 @@ Every parameter above is the *effective* one of the faulty plant (k is k0 - FEF4
 k_r0 + FMF1, tau_C is tau_C0 + FMF2, R0 is R0 + FEF1).  The electrical mean is exact up to the
 variation of R(T_w) inside one bin and L di/dt (whose mean over a bin is L (i_end - i_start)/B,
 below 1e-6 V here); f_1 = mean(tanh(omega/eps)), f_2 = mean(exp(-(omega/omega_C)^2)
-tanh(omega/eps)) are taken on the measured speed smoothed over 20 ms.  T_w is never measured: the
+tanh(omega/eps)) are taken on the measured speed smoothed over 20 ms, omega_end and omega_start
+on the measured samples at the bin edges.  T_w is never measured: the
 electrical equation sees it through R(T_w) (the resistance method) and the thermal link through
 the measured housing temperature.  The measured i^2 and omega^2 drive the heating (their sensor
 variances subtracted), so the thermal recursion is linear in the temperatures.
@@ -319,7 +320,15 @@ def features(
     _, vd, _ = _bin_mean(tk, u[keep] - params["R0"] * i_u[keep], t0, B, n)
     with np.errstate(invalid="ignore", divide="ignore"):
         sig_u = np.maximum(np.sqrt(vd / cu), max(s_u, 1e-4) / np.sqrt(cu))
-    sig_i = np.maximum(np.sqrt(vi / ci), max(s_i, 1e-5) / np.sqrt(ci))
+    # the torque balance's bin error is the sensors' noise: the current's (its mean over the
+    # bin) and the speed's at the two edges (through J (omega_end - omega_start) / B); the
+    # current's spread within a bin is the loop's real ripple, which the mean takes exactly
+    # (measured: the bin residuals at the true parameters 6.9e-4 A against 7.1e-4 A from this;
+    # the spread within the bin gave 1.7e-3 A on a healthy log, 7.9e-4 A with R0 tripled)
+    s_w = max(sigma.get("omega", 0.0), 1e-6)
+    sig_i = np.sqrt(
+        max(s_i, 1e-5) ** 2 / ci + 2.0 * (params["J"] * s_w / (abs(params["k"]) * B)) ** 2
+    )
     sig_T = np.full(n, max(s_T, 1e-3)) / np.sqrt(cT)
     init = dict(initial or {})
     Tw0 = float(init.get("T_w", Ta[0]))
@@ -377,7 +386,12 @@ def _shared_bins(log, profiles, params, t0: float, B: float, n: int) -> tuple:
     f1, _, _ = _bin_mean(tw, th_, t0, B, n)
     f2, _, _ = _bin_mean(tw, np.exp(-((ws / wc) ** 2)) * th_, t0, B, n)
     edges = t0 + B * np.arange(n + 1)
-    w_edge = np.interp(edges, tw, ws)
+    # the speed at the bin edges from the measured samples themselves, not the smoothed
+    # speed: the rotor's speed ripple is real (the loop's response to the encoder's quantum,
+    # a few rad/s a sample at 2000 rpm), and J (omega_end - omega_start) / B holds for the
+    # instantaneous speeds; the 20 ms smoothing left 2.7e-3 A of torque-balance error a bin on a
+    # healthy 300 s log, the samples 6.9e-4 A (sensor noise alone: 7.1e-4 A)
+    w_edge = np.interp(edges, tw, w)
     dw = np.diff(w_edge) / B
     mT, _, cT = _bin_mean(tT, Th, t0, B, n)
     tfine = t0 + B * (np.arange(n)[:, None] + (np.arange(20)[None, :] + 0.5) / 20)
