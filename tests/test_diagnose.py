@@ -98,6 +98,11 @@ def test_a_single_fault_is_detected_and_isolated(case, cal, fmf1):
     # 1 healthy + the six faults the reduced model can size
     _check_fmf1(case, d, 7)
     assert any("FMF3, FMF4" in n for n in d.notes)  # what was left out is said
+    # isolation after detection: the hypotheses are weighed given that a fault is present, the
+    # healthy plant's unconditional posterior stays in detection.p_healthy
+    assert next(h for h in d.hypotheses if h.faults == ()).posterior == 0.0
+    assert 0.0 <= d.detection.p_healthy < 1e-6
+    assert any("weighed given that a fault is" in n for n in d.notes)
     assert any("whole log" in n for n in d.notes)  # and that onsets were not estimated
     # a demagnetisation inside the +-25 % tolerance of k cannot show: said, not taken as absence
     assert any("FEF4" in n and "no evidence of absence" in n for n in d.notes)

@@ -77,7 +77,9 @@ class DiagnosisError(ValueError):
 class Detection:
     """Is anything wrong: the healthy fit's chi-square ``statistic`` against ``threshold``
     (calibrated on ``calibration`` healthy statistics to ``design_false_alarm_rate``), how
-    it was set (``method``), and ``p_healthy`` the posterior of the empty hypothesis."""
+    it was set (``method``), and ``p_healthy`` the posterior of the empty hypothesis (the
+    hypotheses' posteriors are conditioned on a fault being present once it is detected; this
+    one is not)."""
 
     statistic: float
     threshold: float
@@ -940,6 +942,20 @@ def diagnose(
     w = {H: math.exp(v - mx) for H, v in lpost.items()}
     tot = sum(w.values())
     post = {H: v / tot for H, v in w.items()}
+    p_healthy = post.get((), 0.0)
+    if stat > calibration.threshold and 0.0 < p_healthy < 1.0:
+        # isolation after detection (log -> detection -> isolation): the detection test has
+        # said that a fault is present, so the hypotheses are weighed given that; near the
+        # detectable size the Occam factor of the per-fault prior can still favour the healthy
+        # plant (FEF1 at 1.3x its MDS: healthy 0.61, FEF1 0.37), which would answer a
+        # detection with "healthy"
+        post = {H: (0.0 if not H else v / (1.0 - p_healthy)) for H, v in post.items()}
+        notes.append(
+            f"a fault is detected (statistic {stat:.4g} > threshold"
+            f" {calibration.threshold:.4g}): the hypotheses are weighed given that a fault is"
+            f" present; without the detection the healthy plant would have P = {p_healthy:.3g}"
+            " (detection.p_healthy)"
+        )
     order = sorted(post, key=lambda H: (-post[H], len(H), H))
 
     hyp_objs = []
@@ -1066,7 +1082,7 @@ def diagnose(
         statistic=stat,
         threshold=calibration.threshold,
         design_false_alarm_rate=calibration.false_alarm,
-        p_healthy=post[()],
+        p_healthy=p_healthy,
         calibration=calibration.statistics,
         method=(
             "statistic: the generalised likelihood ratio of the best single fault against the"
