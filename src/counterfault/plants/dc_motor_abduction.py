@@ -36,7 +36,20 @@ import numpy as np
 CHANNELS = ("u", "i", "T_h")
 
 #: quantities the fit can estimate: plant parameters (effective values) and additive faults
-PARAMETERS = ("R0", "alpha_cu", "k", "tau_C", "k_r", "R_wh", "R_ha", "C_w", "C_h", "eta_h")
+PARAMETERS = (
+    "R0",
+    "alpha_cu",
+    "k",
+    "tau_C",
+    "k_r",
+    "tau_S",
+    "J",
+    "R_wh",
+    "R_ha",
+    "C_w",
+    "C_h",
+    "eta_h",
+)
 ADDITIVE_FAULTS = ("FEF2", "FEF3")
 SECTOR_FAULTS = ("FEF3",)
 
@@ -113,6 +126,10 @@ class Features:
     # the bins that hold enough of both; ``goff`` / ``gvar`` the protocol's healthy contrast
     # of the voltage balance and its variance (from the calibration's healthy logs: the
     # channel "g" is fitted only with them)
+    # bins of the torque balance: ``use`` without those where the speed crosses zero (there the
+    # rotor sticks and the friction is static, not tau_C tanh(omega/eps): the quasi-static
+    # torque balance does not hold); None: ``use``
+    use_t: np.ndarray | None = None
     gdu: np.ndarray | None = None
     gdi: np.ndarray | None = None
     gdw: np.ndarray | None = None
@@ -277,7 +294,7 @@ def features(
         _SHARED_MEMO[key] = (log, ml, ta, shared)
         while len(_SHARED_MEMO) > 8:
             _SHARED_MEMO.pop(next(iter(_SHARED_MEMO)))
-    mi, vi, ci, mi2, mw, cw, mw2, f1, f2, edges, dw, mT, cT, ML, Ta = shared
+    mi, vi, ci, mi2, mw, cw, mw2, f1, f2, edges, dw, mT, cT, ML, Ta, cross = shared
     for name, c in (
         ("u", np.bincount(np.clip(((tu - t0) // B).astype(np.int64), 0, n - 1), minlength=n)),
         ("i", ci),
@@ -315,9 +332,11 @@ def features(
             use_g=use_g,
         )
     s_u, s_i, s_T = sigma.get("u", 0.0), sigma.get("i", 0.0), sigma.get("T_h", 0.0)
-    # the electrical residual's spread: u and R i vary together within a bin (the controller
-    # moves both), so the bin's standard error is that of u - R0 i, not of u alone
-    _, vd, _ = _bin_mean(tk, u[keep] - params["R0"] * i_u[keep], t0, B, n)
+    # the electrical residual's spread: u, R i and k omega vary together within a bin (the
+    # controller moves them, the speed sweeps on a reversing profile), so the bin's standard
+    # error is that of u - R0 i - k omega, not of u alone (without k omega it was twice the
+    # noise on the reversing profile: normalised RMS 0.5 on healthy logs)
+    _, vd, _ = _bin_mean(tk, u[keep] - params["R0"] * i_u[keep] - params["k"] * w_u[keep], t0, B, n)
     with np.errstate(invalid="ignore", divide="ignore"):
         sig_u = np.maximum(np.sqrt(vd / cu), max(s_u, 1e-4) / np.sqrt(cu))
     # the torque balance's bin error is the sensors' noise: the current's (its mean over the
@@ -360,6 +379,7 @@ def features(
         float(params["T_ref"]),
         Tw0,
         Th0,
+        use_t=use & ~cross,
         **gate,
     )
 
@@ -394,10 +414,14 @@ def _shared_bins(log, profiles, params, t0: float, B: float, n: int) -> tuple:
     w_edge = np.interp(edges, tw, w)
     dw = np.diff(w_edge) / B
     mT, _, cT = _bin_mean(tT, Th, t0, B, n)
+    # bins where the (smoothed) speed takes both signs: a reversal inside or at an edge
+    fpos, _, _ = _bin_mean(tw, (ws > 0.0).astype(float), t0, B, n)
+    fneg, _, _ = _bin_mean(tw, (ws < 0.0).astype(float), t0, B, n)
+    cross = (fpos > 0.0) & (fneg > 0.0)
     tfine = t0 + B * (np.arange(n)[:, None] + (np.arange(20)[None, :] + 0.5) / 20)
     ML = np.asarray(profiles["M_L"](tfine.ravel())).reshape(n, 20).mean(1)
     Ta = np.asarray(profiles["T_a"](tfine.ravel())).reshape(n, 20).mean(1)
-    out = (mi, vi, ci, mi2, mw, cw, mw2, f1, f2, edges, dw, mT, cT, ML, Ta)
+    out = (mi, vi, ci, mi2, mw, cw, mw2, f1, f2, edges, dw, mT, cT, ML, Ta, cross)
     for a in out:
         a.setflags(write=False)
     return out
@@ -511,7 +535,7 @@ def residuals(v: Mapping[str, float], F: Features) -> dict[str, np.ndarray]:
     p = predict(v, F)
     return {
         "u": ((p["u"][0] - p["u"][1]) / F.sig_u)[F.use_u],
-        "i": ((p["i"][0] - p["i"][1]) / F.sig_i)[F.use],
+        "i": ((p["i"][0] - p["i"][1]) / F.sig_i)[F.use if F.use_t is None else F.use_t],
         "T_h": (p["T_h"][0] - p["T_h"][1]) / F.sig_T,
     } | (
         {}
@@ -524,7 +548,7 @@ def start_values(F: Features, nominal: Mapping[str, float], fit: list[str]) -> d
     """Closed-form equation-error start values (numpy.linalg.lstsq) for k, R_cold and the
     friction sum; everything else starts at its nominal value."""
     out = dict(nominal)
-    use = F.use
+    use = F.use if F.use_t is None else F.use_t
     # torque balance at the bins used: k i - k_r omega - tau_C f1 = M_L + tau_S f2 + J dw
     y = F.ML[use] + nominal["tau_S"] * F.f2[use] + nominal["J"] * F.dw[use]
     A = np.column_stack([F.i[use], -F.f1[use], -F.w[use]])
