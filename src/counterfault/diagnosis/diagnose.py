@@ -470,6 +470,17 @@ class Calibration:
         return max(1.0, self.threshold / self.wilks_bound)
 
 
+#: how far the healthy fit's chi-square may lie above the best single-fault fit's before it is
+#: fitted again from that fit (a fault far beyond its detectable size gives 1e3-1e6 here, a
+#: stuck healthy fit 1e9; the refit is kept only where it is better)
+REFIT_GAP = 1000.0
+
+
+def _total_chi2(e: Estimate) -> float:
+    v = e.chi2 + e.prior_chi2
+    return v if math.isfinite(v) else math.inf
+
+
 class _Ctx:
     """What every fit of one diagnosis shares: the case, the priors, the estimator."""
 
@@ -526,7 +537,11 @@ class _Ctx:
             dt=case.options.dt,
             bin_width=bin_width,
             adequacy_limit=adequacy_limit,
-            band_samples=8,
+            # the hidden states' 95 % band is the 2.5-97.5 % range of posterior draws: 8 draws
+            # give about a 70 % range (the in-model harness logs' T_w bands covered 62-89 % of
+            # the bins); the reduced model's draws are thermal runs of microseconds, the generic
+            # estimator's are simulated worlds
+            band_samples=64 if self.method in ("auto", "reduced") else 16,
             protocol_offsets={},
         )
         self.profiles = case.exogenous.profiles(plant)
@@ -607,6 +622,21 @@ class _Ctx:
                     raise
                 failed[H] = str(exc)
             self.tick()
+        # the healthy plant is every hypothesis with its faults at zero, so its chi-square can
+        # be no lower than theirs; where it is far higher (detection statistics of 2e9 on
+        # healthy reversing logs: the healthy fit stuck from the closed-form start), it is fitted
+        # again from the best single-fault fit and the better of the two is kept
+        h = out.get(())
+        singles = [e for H, e in out.items() if len(H) == 1]
+        if h is not None and singles:
+            best = min(singles, key=_total_chi2)
+            if _total_chi2(h) - _total_chi2(best) > REFIT_GAP:
+                try:
+                    again = self.fit((), lg, cache, best)
+                except AbductionError:
+                    again = None
+                if again is not None and _total_chi2(again) < _total_chi2(h):
+                    out[()] = again
         return {H: out[H] for H in sets if H in out}
 
     def prior_tolerances(self) -> dict[str, float]:
