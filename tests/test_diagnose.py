@@ -151,6 +151,30 @@ def test_a_sector_brush_drop_below_the_bin_mean_bound_is_found_by_the_gate_contr
     assert any("sector-gate contrast" in n for n in d.notes)
 
 
+def test_a_healthy_fit_stuck_far_above_the_single_faults_is_fitted_again(case, cal, monkeypatch):
+    # the healthy plant is every hypothesis with its faults at zero: its chi-square can be no
+    # lower than theirs. A healthy fit that stalls (made here: its first fit reports a chi-square
+    # of 1e9) would be a detection of any log; it is fitted again from the best single fault
+    import counterfault.abduction.estimate as est_mod
+
+    real = est_mod.abduce_problem
+    calls = {"stuck": 0}
+
+    def stuck_first(plant, template, *a, **kw):
+        e = real(plant, template, *a, **kw)
+        if not template.faults and kw.get("warm_start") is None and not calls["stuck"]:
+            calls["stuck"] += 1
+            return replace(e, chi2=1e9)
+        return e
+
+    monkeypatch.setattr(est_mod, "abduce_problem", stuck_first)
+    _, log = _run(case, [], seed=11)
+    d = diagnose(case, log, max_faults=1, calibration=cal)
+    assert calls["stuck"] == 1
+    assert not d.detection.detected and d.detection.statistic < cal.threshold, d.detection
+    assert d.map == ()
+
+
 def test_a_log_from_outside_the_model_is_not_explained(case, cal):
     # the load stepped 5 s later than the protocol declares: no fault of the plant moves the
     # current for 5 s and back, so no hypothesis fits and none is offered as the answer
