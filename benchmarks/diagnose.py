@@ -16,11 +16,12 @@ What is simulated (every log with its own noise seed, the paper's sensor noise, 
   its own simulated healthy logs by the unchanged calibration method, like every protocol's;
 * **single** faults (``--per-fault`` per estimable fault, on ``load_steps``), sizes log-uniform
   between 1 and 10 times the fault's minimum detectable size from
-  :mod:`counterfault.diagnosis.quantitative` for that protocol (``--sizes estimator``: 1-10
-  times the larger of that and the estimator's own MDS, sqrt(lambda) times the sd of the
-  fault's size in a single-fault fit to a nominal healthy log, where the nuisance parameters
-  and their healthy-value priors are free: the quantitative MDS takes them as known; a fault
-  that shifts a parameter is held to 50 % of its nominal value, where the engine's step holds);
+  :mod:`counterfault.diagnosis.quantitative` for that protocol and the logs' 1 kHz rate
+  (``--sizes estimator``: 1-10 times the larger of that and the estimator's own MDS,
+  sqrt(lambda) times the sd of the fault's size in a single-fault fit to a nominal healthy
+  log); FEF1 and FEF4 at most :data:`CAPS` of their parameter (the engine's and the plant's
+  range), FEF4's cap below its MDS: those logs are scored apart, the targets count the logs
+  with every fault at 1x its MDS or more;
 * **double** faults (``--doubles``, random pairs, sizes as above);
 * **three-tank** logs (the generic estimator, onsets estimated; one healthy log, the rest single
   faults with a random onset in the middle half of the log, sizes 1-10 x MDS);
@@ -31,8 +32,9 @@ What is simulated (every log with its own noise seed, the paper's sensor noise, 
   three are test-only variants of the motor's plant file, declared here (never in ``src/``);
   the diagnosis always sees the declared motor.
 
-Metrics (JSON summary and a table): false-alarm rate (per profile), detection rate against
-size / MDS, the mean posterior of the true set (all, and where the set is isolable: structurally
+Metrics (JSON summary and a table; the targets' on the logs at >= 1x the MDS, ``*_all_sizes``
+on every log): false-alarm rate (per profile), detection rate against size / MDS, the mean
+posterior of the true set (all, and where the set is isolable: structurally
 and quantitatively distinguishable from every other candidate), exact-set accuracy (single,
 double), per-fault sensitivity and precision, the confusion matrix of single faults, calibration
 of the marginals P(fault active) (Brier score, expected calibration error with 10 bins,
@@ -42,7 +44,7 @@ explained", or the true T_w inside the most probable hypothesis' 95 % band in >=
 bins), wall time; and every confused pair checked against the isolability analysis.
 
 The logs are shorter than the 1200 s protocol by default (``--duration 300``) so that a full run
-fits in hours on 2 cores; ``--quick`` runs a few logs of each kind in minutes.
+takes about 12 minutes on 2 cores; ``--quick`` runs a few logs of each kind in minutes.
 """
 
 from __future__ import annotations

@@ -367,24 +367,26 @@ def _fit_reduced(
             faults[fid] = FaultEstimate(
                 fid, f.magnitude, 0.0, f.magnitude, float("nan"), "prior", True, None
             )
-    # hidden states with a 95 % band from posterior samples of the fitted quantities
+    # hidden states with a 95 % band from posterior samples of the fitted quantities (all
+    # drawn at once: one eigendecomposition, the same numbers as one draw at a time); none
+    # (band_samples 0, a calibration's fits): the band is left open (NaN)
     rng = np.random.default_rng(seed)
     map_hidden = rm.hidden(v, F)
     draws = {k: [] for k in map_hidden}
-    for _ in range(band_samples):
-        xs = rng.multivariate_normal(sol.x, cov, method="eigh")
-        hs = rm.hidden(values(xs), F)  # values() holds a wild draw within e^6 of nominal
-        for k in hs:
-            draws[k].append(hs[k])
+    if band_samples > 0:
+        for xs in rng.multivariate_normal(sol.x, cov, size=band_samples, method="eigh"):
+            hs = rm.hidden(values(xs), F)  # values() holds a wild draw within e^6 of nominal
+            for k in hs:
+                draws[k].append(hs[k])
     # a draw from a poorly determined fit (one the adequacy check refuses) can leave the
     # physical range and diverge: its band edges are then infinite or NaN, not a warning
     with np.errstate(invalid="ignore", over="ignore"):
         hidden = {
             k: np.vstack(
                 [
-                    np.percentile(draws[k], 2.5, axis=0),
+                    np.percentile(draws[k], 2.5, axis=0) if draws[k] else np.nan * map_hidden[k],
                     map_hidden[k],
-                    np.percentile(draws[k], 97.5, axis=0),
+                    np.percentile(draws[k], 97.5, axis=0) if draws[k] else np.nan * map_hidden[k],
                 ]
             )
             for k in map_hidden

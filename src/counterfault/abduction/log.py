@@ -74,6 +74,13 @@ class Channel:
             raise LogError("a channel needs at least one sample")
         if len(v) != len(t):
             raise LogError(f"channel has {len(t)} times but {len(v)} values")
+        # the common case at one pass each (a calibration reads ~190 channels of 1.2e6
+        # samples); the sample at fault is looked for only when a check fails
+        ok_t = bool(np.isfinite(t[0]) and np.isfinite(t[-1]) and np.all(t[1:] > t[:-1]))
+        if ok_t and np.isfinite(v).all():
+            object.__setattr__(self, "t", t)
+            object.__setattr__(self, "values", v)
+            return
         bad = np.flatnonzero(~np.isfinite(t))
         if bad.size:
             j = int(bad[0])

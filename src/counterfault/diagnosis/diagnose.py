@@ -609,9 +609,11 @@ class _Ctx:
             **self.common,
         )
 
-    def fit_all(self, lg: Any, sets: Sequence[tuple[str, ...]], failed: dict) -> dict:
+    def fit_all(
+        self, lg: Any, sets: Sequence[tuple[str, ...]], failed: dict, cache: dict | None = None
+    ) -> dict:
         out: dict[tuple[str, ...], Estimate] = {}
-        cache: dict = {}  # the log's bin features, shared by its hypotheses' fits
+        cache = {} if cache is None else cache  # the log's bin features, for all its fits
         order = sorted(sets, key=len)  # the healthy fit first: it starts the others
         for H in order:
             try:
@@ -672,13 +674,17 @@ def _calibrate(ctx: _Ctx, n: int, rate: float, false_alarm: float) -> Calibratio
         )
     cal = calibration_logs(replace(ctx.case, nominal=ctx.nominal), ctx.prior_tolerances(), n, rate)
     ctx.tick()
-    offsets, loo = _protocol_offsets(ctx, cal)
+    # the calibration reads the fits' chi-squares, never their hidden states' bands
+    bands, ctx.common["band_samples"] = ctx.common["band_samples"], 0
+    caches: list[dict] = [{} for _ in cal]  # each log's bin features, for both passes
+    offsets, loo = _protocol_offsets(ctx, cal, caches)
     raw, s2s, rms, shape = [], [], [], []
     for j, lg in enumerate(cal):
         # each log judged with the offsets of the others (leave one out): its own noise is
         # not in the offset it is judged against, as it is not for a log to be diagnosed
         ctx.common["protocol_offsets"] = loo[j] if loo else {}
-        fits = ctx.fit_all(lg, [(), *ctx.singles], {})
+        fits = ctx.fit_all(lg, [(), *ctx.singles], {}, caches[j])
+        caches[j] = {}
         raw.append(_glr(fits))
         h = fits[()]
         s2s.append(h.chi2 / max(h.n_data, 1))
@@ -686,6 +692,7 @@ def _calibrate(ctx: _Ctx, n: int, rate: float, false_alarm: float) -> Calibratio
         shape.append(max((v for v in h.structure.values() if math.isfinite(v)), default=0.0))
     del cal
     ctx.common["protocol_offsets"] = {}
+    ctx.common["band_samples"] = bands
     s2 = max(1.0, float(np.mean(s2s)))
     stats = [r / s2 for r in raw]
     thr, how = _threshold(stats, false_alarm, len(ctx.singles))
@@ -703,7 +710,9 @@ def _calibrate(ctx: _Ctx, n: int, rate: float, false_alarm: float) -> Calibratio
     )
 
 
-def _protocol_offsets(ctx: _Ctx, logs: Sequence[Any]) -> tuple[dict, list[dict]]:
+def _protocol_offsets(
+    ctx: _Ctx, logs: Sequence[Any], caches: Sequence[dict]
+) -> tuple[dict, list[dict]]:
     """What the healthy fits of the calibration logs leave in the estimator's extra channels
     (``Estimate.patterns``; the motor's sector-gate contrast, measured only with a sector
     candidate), averaged per bin: the offsets with the variance of their mean, and for each
@@ -715,10 +724,10 @@ def _protocol_offsets(ctx: _Ctx, logs: Sequence[Any]) -> tuple[dict, list[dict]]
     if ctx.method not in ("auto", "reduced") or not sector or len(logs) < 3:
         return {}, []
     pats = []
-    for lg in logs:
+    for lg, cache in zip(logs, caches, strict=True):
         ctx.common["protocol_offsets"] = {"gate": None}  # sector features, no channel yet
         try:
-            pats.append(np.asarray(ctx.fit((), lg).patterns["gate"], dtype=float))
+            pats.append(np.asarray(ctx.fit((), lg, cache).patterns["gate"], dtype=float))
         except (AbductionError, KeyError):
             return {}, []
         finally:

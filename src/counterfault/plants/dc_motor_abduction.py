@@ -276,11 +276,13 @@ def features(
         keep = np.abs(dist - params["fef3_delta"]) > edge
     i_u = i[_held_index(ti, tu)]
     w_u = w[_held_index(tw, tu)]
-    tk = tu[keep]
-    mu, vu, cu = _bin_mean(tk, u[keep], t0, B, n)
-    mie, vie, cie = _bin_mean(tk, i_u[keep], t0, B, n)
-    mwe, _, _ = _bin_mean(tk, w_u[keep], t0, B, n)
+    tk, uk, ik, wk = tu[keep], u[keep], i_u[keep], w_u[keep]
+    mu, vu, cu = _bin_mean(tk, uk, t0, B, n)
+    mie, vie, cie = _bin_mean(tk, ik, t0, B, n)
+    mwe, _, _ = _bin_mean(tk, wk, t0, B, n)
     gc, _, _ = _bin_mean(tk, g[keep], t0, B, n)
+    # the voltage balance at the nominal R0 and k, sample by sample (its spread within a bin)
+    ek = uk - params["R0"] * ik - params["k"] * wk
     gc = np.nan_to_num(gc)
     # what does not depend on the sector choice: binned once per log and settings (a
     # diagnosis asks for both choices of every log; the same doubles either way)
@@ -309,13 +311,12 @@ def features(
     gate = {}
     if sector:
         gk = g[keep] > 0.5
-        ek = u[keep] - params["R0"] * i_u[keep] - params["k"] * w_u[keep]
         parts = {}
         for side, m in (("in", gk), ("out", ~gk)):
             tt = tk[m]
-            mu_, _, c_ = _bin_mean(tt, u[keep][m], t0, B, n)
-            mi_, _, _ = _bin_mean(tt, i_u[keep][m], t0, B, n)
-            mw_, _, _ = _bin_mean(tt, w_u[keep][m], t0, B, n)
+            mu_, _, c_ = _bin_mean(tt, uk[m], t0, B, n)
+            mi_, _, _ = _bin_mean(tt, ik[m], t0, B, n)
+            mw_, _, _ = _bin_mean(tt, wk[m], t0, B, n)
             _, ve_, _ = _bin_mean(tt, ek[m], t0, B, n)
             parts[side] = (mu_, mi_, mw_, ve_, c_)
         (ui, ii, wi, vi_, ci_), (uo, io, wo, vo_, co_) = parts["in"], parts["out"]
@@ -336,7 +337,7 @@ def features(
     # controller moves them, the speed sweeps on a reversing profile), so the bin's standard
     # error is that of u - R0 i - k omega, not of u alone (without k omega it was twice the
     # noise on the reversing profile: normalised RMS 0.5 on healthy logs)
-    _, vd, _ = _bin_mean(tk, u[keep] - params["R0"] * i_u[keep] - params["k"] * w_u[keep], t0, B, n)
+    _, vd, _ = _bin_mean(tk, ek, t0, B, n)
     with np.errstate(invalid="ignore", divide="ignore"):
         sig_u = np.maximum(np.sqrt(vd / cu), max(s_u, 1e-4) / np.sqrt(cu))
     # the torque balance's bin error is the sensors' noise: the current's (its mean over the
