@@ -262,7 +262,11 @@ def _fit_reduced(
     cands = {f.id: f for f in template.faults}
     links = {fid: rm.LINKS[fid] for fid in cands if fid in rm.LINKS}
     linked_params = {par for par, _ in links.values()}
-    fitted = [p for p in rm.PARAMETERS if p in linked_params or p in priors]
+    # a parameter the log cannot move from its prior (the reduced model says which: the
+    # motor's J without acceleration in the log) keeps its nominal value: fitted, its
+    # posterior draws would only spread the analyst's worlds over the prior
+    held = set(rm.held_parameters(F, nominal, tol)) if hasattr(rm, "held_parameters") else set()
+    fitted = [p for p in rm.PARAMETERS if p in linked_params or (p in priors and p not in held)]
     additive = [fid for fid in rm.ADDITIVE_FAULTS if fid in cands]
     names = tuple(fitted + additive)
     start = rm.start_values(F, nominal, fitted)

@@ -108,7 +108,9 @@ class Features:
     w2: np.ndarray
     f1: np.ndarray
     f2: np.ndarray
-    dw: np.ndarray  # (omega_end - omega_start) / B [rad/s^2]
+    dw: np.ndarray  # (omega_end - omega_start) / B [rad/s^2], the samples at the edges
+    dws: np.ndarray  # ... of the speed smoothed over 200 ms: the acceleration's trend
+    J0: float  # the nominal inertia: the coefficient of the speed ripple at the edges
     gc: np.ndarray
     Th: np.ndarray
     ML: np.ndarray
@@ -126,10 +128,6 @@ class Features:
     # the bins that hold enough of both; ``goff`` / ``gvar`` the protocol's healthy contrast
     # of the voltage balance and its variance (from the calibration's healthy logs: the
     # channel "g" is fitted only with them)
-    # bins of the torque balance: ``use`` without those where the speed crosses zero (there the
-    # rotor sticks and the friction is static, not tau_C tanh(omega/eps): the quasi-static
-    # torque balance does not hold); None: ``use``
-    use_t: np.ndarray | None = None
     gdu: np.ndarray | None = None
     gdi: np.ndarray | None = None
     gdw: np.ndarray | None = None
@@ -138,6 +136,10 @@ class Features:
     goff: np.ndarray | None = None
     gvar: np.ndarray | None = None
 
+
+#: the least share of the current's naive within-bin standard error its bin mean is taken to
+#: carry (the aliased ripple; measured 0.4-0.8 from sub-bin means on the motor's logs)
+RIPPLE_SHARE = 0.4
 
 #: fewest samples inside (and outside) the sector for a bin's gate contrast
 GATE_MIN_SAMPLES = 5
@@ -162,6 +164,38 @@ def with_offsets(F: Features, offsets: Mapping[str, object]) -> Features:
         )
     use_g = F.use_g & np.isfinite(goff) & np.isfinite(gvar)
     return replace(F, goff=np.nan_to_num(goff), gvar=np.nan_to_num(gvar), use_g=use_g)
+
+
+#: a parameter is fitted only where the log can move it by at least this many prior sds
+#: (its Fisher information over the torque balance, in prior-sd units, at least 1)
+HELD_INFORMATION = 1.0
+
+
+def held_parameters(
+    F: Features, nominal: Mapping[str, float], tolerance: Mapping[str, float]
+) -> tuple[str, ...]:
+    """The torque balance's parameters the log cannot inform: J where the speed's trend has no
+    acceleration, tau_S where the speed stays far from zero (their regressors ``dws`` and
+    ``f2`` are then near zero); held at their nominal values.  Fitted on the samples' speed
+    ripple, J came out at 0.45 J0 on the constant-speed overheating log, and a J fitted within
+    its prior alone put some analyst worlds of a 20 s angle-ripple log beyond the engine's
+    RK4 bound (the friction mode scales with 1 / J)."""
+    use = F.use
+    k = abs(nominal["k"])
+    wt = 1.0 / (k * F.sig_i[use])
+    # what the other friction terms (tau_C f_1, k_r omega) cannot take: at one low speed the
+    # Stribeck shape f_2 is a constant share of f_1 (0.91 at 1.5 rad/s), and fitting tau_S
+    # beside tau_C only spreads their sum over a ridge
+    A = np.column_stack([F.f1[use], F.w[use]]) * wt[:, None]
+    out = []
+    for name, reg in (("J", F.dws), ("tau_S", F.f2)):
+        sd = abs(nominal[name]) * tolerance.get(name, 0.0) / math.sqrt(3.0)
+        y = reg[use] * wt
+        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+        info = float(np.sum((sd * (y - A @ coef)) ** 2))
+        if info < HELD_INFORMATION:
+            out.append(name)
+    return tuple(out)
 
 
 def gate_pattern(v: Mapping[str, float], F: Features) -> np.ndarray | None:
@@ -296,7 +330,7 @@ def features(
         _SHARED_MEMO[key] = (log, ml, ta, shared)
         while len(_SHARED_MEMO) > 8:
             _SHARED_MEMO.pop(next(iter(_SHARED_MEMO)))
-    mi, vi, ci, mi2, mw, cw, mw2, f1, f2, edges, dw, mT, cT, ML, Ta, cross = shared
+    mi, vi, ci, mi2, mw, cw, mw2, f1, f2, edges, dw, dws, mT, cT, ML, Ta = shared
     for name, c in (
         ("u", np.bincount(np.clip(((tu - t0) // B).astype(np.int64), 0, n - 1), minlength=n)),
         ("i", ci),
@@ -349,6 +383,13 @@ def features(
     sig_i = np.sqrt(
         max(s_i, 1e-5) ** 2 / ci + 2.0 * (params["J"] * s_w / (abs(params["k"]) * B)) ** 2
     )
+    # ... but no less than RIPPLE_SHARE of the ripple's naive standard error: a current that
+    # ripples strongly inside the bin (a 2 V sector drop at 1.5 rad/s) is sampled at 1 kHz, and
+    # the samples' mean misses the time mean by an aliased part of the ripple (the standard
+    # error of the bin mean from ten sub-bins was 0.4-0.8 of the naive one on the motor's logs;
+    # without this floor the angle-ripple estimates took k to 1.1-1.8 k0 along the k-tau_C
+    # ridge of a low-speed log)
+    sig_i = np.maximum(sig_i, RIPPLE_SHARE * np.sqrt(vi / ci))
     sig_T = np.full(n, max(s_T, 1e-3)) / np.sqrt(cT)
     init = dict(initial or {})
     Tw0 = float(init.get("T_w", Ta[0]))
@@ -368,6 +409,8 @@ def features(
         f1,
         f2,
         dw,
+        dws,
+        float(params["J"]),
         gc,
         mT,
         ML,
@@ -380,7 +423,6 @@ def features(
         float(params["T_ref"]),
         Tw0,
         Th0,
-        use_t=use & ~cross,
         **gate,
     )
 
@@ -414,15 +456,18 @@ def _shared_bins(log, profiles, params, t0: float, B: float, n: int) -> tuple:
     # healthy 300 s log, the samples 6.9e-4 A (sensor noise alone: 7.1e-4 A)
     w_edge = np.interp(edges, tw, w)
     dw = np.diff(w_edge) / B
+    # the acceleration's trend (the speed smoothed over 200 ms: the ripple gone): the inertia
+    # J is fitted on it alone, the ripple's share J (omega_end - omega_start) keeps the
+    # nominal J. Fitted on the samples' differences J came out at 0.45 J0 +- 0.04 J0 on the
+    # constant-speed overheating log (the 1 kHz samples of the current alias the ripple)
+    m2 = max(1, int(round(0.2 * rate_w)))
+    wt = np.convolve(w, np.ones(m2) / m2, mode="same") if m2 > 1 else w
+    dws = np.diff(np.interp(edges, tw, wt)) / B
     mT, _, cT = _bin_mean(tT, Th, t0, B, n)
-    # bins where the (smoothed) speed takes both signs: a reversal inside or at an edge
-    fpos, _, _ = _bin_mean(tw, (ws > 0.0).astype(float), t0, B, n)
-    fneg, _, _ = _bin_mean(tw, (ws < 0.0).astype(float), t0, B, n)
-    cross = (fpos > 0.0) & (fneg > 0.0)
     tfine = t0 + B * (np.arange(n)[:, None] + (np.arange(20)[None, :] + 0.5) / 20)
     ML = np.asarray(profiles["M_L"](tfine.ravel())).reshape(n, 20).mean(1)
     Ta = np.asarray(profiles["T_a"](tfine.ravel())).reshape(n, 20).mean(1)
-    out = (mi, vi, ci, mi2, mw, cw, mw2, f1, f2, edges, dw, mT, cT, ML, Ta, cross)
+    out = (mi, vi, ci, mi2, mw, cw, mw2, f1, f2, edges, dw, dws, mT, cT, ML, Ta)
     for a in out:
         a.setflags(write=False)
     return out
@@ -523,7 +568,8 @@ def predict(v: Mapping[str, float], F: Features) -> dict[str, tuple[np.ndarray, 
     hid = hidden(v, F)
     R = v["R0"] * (1.0 + v["alpha_cu"] * (hid["T_w"] - F.T_ref))
     u_model = R * F.ie + v["k"] * F.we + v.get("FEF2", 0.0) + v.get("FEF3", 0.0) * F.gc
-    torque = F.ML + v["tau_C"] * F.f1 + v["tau_S"] * F.f2 + v["k_r"] * F.w + v["J"] * F.dw
+    torque = F.ML + v["tau_C"] * F.f1 + v["tau_S"] * F.f2 + v["k_r"] * F.w
+    torque = torque + v["J"] * F.dws + F.J0 * (F.dw - F.dws)
     out = {"u": (F.u, u_model), "i": (F.i, torque / v["k"]), "T_h": (F.Th, hid["T_h"])}
     if F.goff is not None:  # the gate contrast: the drop inside the sector, over the healthy one
         g_model = R * F.gdi + v["k"] * F.gdw + F.goff + v.get("FEF3", 0.0)
@@ -536,7 +582,7 @@ def residuals(v: Mapping[str, float], F: Features) -> dict[str, np.ndarray]:
     p = predict(v, F)
     return {
         "u": ((p["u"][0] - p["u"][1]) / F.sig_u)[F.use_u],
-        "i": ((p["i"][0] - p["i"][1]) / F.sig_i)[F.use if F.use_t is None else F.use_t],
+        "i": ((p["i"][0] - p["i"][1]) / F.sig_i)[F.use],
         "T_h": (p["T_h"][0] - p["T_h"][1]) / F.sig_T,
     } | (
         {}
@@ -549,9 +595,9 @@ def start_values(F: Features, nominal: Mapping[str, float], fit: list[str]) -> d
     """Closed-form equation-error start values (numpy.linalg.lstsq) for k, R_cold and the
     friction sum; everything else starts at its nominal value."""
     out = dict(nominal)
-    use = F.use if F.use_t is None else F.use_t
+    use = F.use
     # torque balance at the bins used: k i - k_r omega - tau_C f1 = M_L + tau_S f2 + J dw
-    y = F.ML[use] + nominal["tau_S"] * F.f2[use] + nominal["J"] * F.dw[use]
+    y = F.ML[use] + nominal["tau_S"] * F.f2[use] + F.J0 * F.dw[use]
     A = np.column_stack([F.i[use], -F.f1[use], -F.w[use]])
     sol, *_ = np.linalg.lstsq(A, y, rcond=None)
     k, tc, kr = sol
