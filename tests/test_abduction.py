@@ -129,6 +129,27 @@ def test_the_hidden_winding_temperature_is_recovered_and_its_band_covers_it(esti
     assert np.all(est[0] <= est[1]) and np.all(est[1] <= est[2])
 
 
+def test_the_inertia_is_fitted_on_the_acceleration_and_held_where_the_log_has_none(case, logged):
+    # the load step's speed transient informs J: fitted on the acceleration's trend it is the
+    # rotor's 1.42e-5 kg m^2 within 5 % (fitted on the samples' speed ripple it came out at
+    # 0.45 J0 on the 1200 s log); the Stribeck torque at 2000 rpm has no regressor left
+    # (f_2 ~ 0): held. With the trend's acceleration zeroed the log cannot move J either.
+    from counterfault.abduction.estimate import reduced_model
+
+    cache: dict = {}
+    est = abduce(case, logged[1], feature_cache=cache)
+    J0 = case.nominal["J"]
+    J = est.parameters["J"]
+    assert J.determined_by == "data" and abs(J.estimate / J0 - 1) < 0.05, J
+    assert "tau_S" not in est.parameters  # held at its nominal value
+    rm = reduced_model(case.plant)
+    F = next(iter(cache.values()))[2]
+    tol = {"J": 0.25, "tau_S": 0.25}
+    assert rm.held_parameters(F, case.nominal, tol) == ("tau_S",)
+    still = replace(F, dws=np.zeros_like(F.dws))
+    assert rm.held_parameters(still, case.nominal, tol) == ("J", "tau_S")
+
+
 def test_fault_sizes_and_what_determined_them(estimate):
     fmf1 = estimate.faults["FMF1"]
     fef4 = estimate.faults["FEF4"]
