@@ -438,6 +438,7 @@ def test_residual_structure_is_about_one_for_white_noise_and_large_for_a_course(
     course = 0.5 * np.sin(2 * np.pi * np.arange(1200) / 400.0)
     assert residual_structure(z + course) > STRUCTURE_LIMIT
     assert residual_structure(z + 5.0) == pytest.approx(residual_structure(z))  # RMS's job
+    assert residual_structure(3.0 * z) == pytest.approx(residual_structure(z))  # and the level
     assert np.isnan(residual_structure(z[:19]))
 
 

@@ -567,7 +567,8 @@ def residual_structure(z: np.ndarray, window: int = STRUCTURE_WINDOW) -> float:
     (chi-square over its degrees of freedom: with 40 batches it passes 2.1 once in a
     million), far more where the model lacks a dynamic (a third thermal node between
     winding and housing: 5.8 and 22 on the housing temperature of the motor's reduced and
-    generic fits).  A constant offset is left to the RMS residual.  NaN below 20 bins."""
+    generic fits, measured before the division by the residuals' own variance).  A constant
+    offset and the residuals' level are left to the RMS residual.  NaN below 20 bins."""
     z = np.asarray(z, dtype=float)
     z = z[np.isfinite(z)]
     if z.size < 20:
@@ -575,7 +576,10 @@ def residual_structure(z: np.ndarray, window: int = STRUCTURE_WINDOW) -> float:
     w = max(2, min(window, z.size // 10))
     m = z.size // w
     means = z[: m * w].reshape(m, w).mean(axis=1)
-    return float(np.var(means) * w)
+    # relative to the residuals' own spread: a noise level the sigma misjudges is the RMS
+    # check's to judge, not a course in time (white residuals at RMS 2.3 read 5.3 otherwise)
+    spread = float(np.var(z[: m * w]))
+    return float(np.var(means) * w / spread) if spread > 0 else math.nan
 
 
 @contextlib.contextmanager
