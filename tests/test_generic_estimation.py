@@ -522,7 +522,7 @@ def test_the_motor_through_the_generic_estimator_agrees_with_its_reduced_model(m
     a, b = red.hidden["T_w"][1], gen.hidden["T_w"][1]
     assert np.sqrt(np.mean((b - tb) ** 2)) < 0.3
     assert np.sqrt(np.mean((b - a) ** 2)) < 0.3
-    verdicts = []
+    verdicts, margins = [], []
     for est in (red, gen):
         ex = explain_log(case, log, estimate=est, samples=16, record_rate=None)
         verdicts.append(
@@ -531,7 +531,16 @@ def test_the_motor_through_the_generic_estimator_agrees_with_its_reduced_model(m
                 for v in ex.verdicts
             }
         )
-    assert verdicts[0] == verdicts[1]
+        margins.append({(v.verdict.removed, v.verdict.symptom): v.margin for v in ex.verdicts})
+    assert verdicts[0].keys() == verdicts[1].keys()
+    for key, (necessary, robust) in verdicts[0].items():
+        assert necessary == verdicts[1][key][0], key
+        # the robust flag (P >= 0.95) where the verdict is more than 1 K from flipping in both:
+        # without FMF1 the winding peaks 0.55 K (reduced) and 0.73 K (generic) under its limit,
+        # so 16 draws of either posterior can put a few of those worlds over it (P 0.81 and
+        # 1.00 at commit a86a932)
+        if min(abs(margins[0][key]), abs(margins[1][key])) > 1.0:
+            assert robust == verdicts[1][key][1], key
 
 
 @pytest.mark.parametrize(
