@@ -372,8 +372,8 @@ def _fit_reduced(
                 fid, f.magnitude, 0.0, f.magnitude, float("nan"), "prior", True, None
             )
     # hidden states with a 95 % band from posterior samples of the fitted quantities (all
-    # drawn at once: one eigendecomposition, the same numbers as one draw at a time); none
-    # (band_samples 0, a calibration's fits): the band is left open (NaN)
+    # drawn at once: one eigendecomposition; the draws one at a time gave the same numbers to
+    # the last bit or two); none (band_samples 0, a calibration's fits): the band left open
     rng = np.random.default_rng(seed)
     map_hidden = rm.hidden(v, F)
     draws = {k: [] for k in map_hidden}
