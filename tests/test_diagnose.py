@@ -385,10 +385,9 @@ def test_cli_explain_candidates_refuses_unknown_faults(tmp_path, fmf1):
     assert r.exit_code == 2 and "NOPE" in r.output and "Traceback" not in r.output
 
 
-@pytest.mark.slow
-def test_a_three_tank_leak_is_found_with_its_onset():
-    # the generic estimator with onsets: about 6 minutes on 2 busy cores (600 s, 3 healthy
-    # logs, single faults)
+def _three_tank_log(faults, parameters=None, seed=None):
+    """The built-in three-tank scenario with ``faults`` over 600 s, its case and the log of
+    its factual world (``parameters`` replacing some of its values) recorded at 10 Hz."""
     import sys
 
     if sys.version_info >= (3, 11):
@@ -399,21 +398,30 @@ def test_a_three_tank_leak_is_found_with_its_onset():
     from counterfault.io.scenario import parse_scenario
 
     data = tomllib.loads(builtin_path("three-tank").read_text())
-    data["faults"] = [{"id": "F_L3", "relative": 0.4, "start": 200.0}]
+    data["faults"] = faults
     data["duration"] = 600.0
     data.pop("robustness", None)
     case = parse_scenario(data).case()
+    world = replace(case.factual, parameters={**case.factual.parameters, **(parameters or {})})
     res = simulate(
         case.plant,
-        [case.factual],
+        [world],
         controller=case.controller,
         exogenous=case.exogenous,
         options=replace(case.options, record_rate=10.0),
         sensors=case.sensors,
-        seeds=(case.seed,),
+        seeds=(case.seed if seed is None else seed,),
         nominal=case.nominal,
     )
-    d = diagnose(case, Log.from_result(res, 0), max_faults=1, calibration_logs_n=3)
+    return case, Log.from_result(res, 0)
+
+
+@pytest.mark.slow
+def test_a_three_tank_leak_is_found_with_its_onset():
+    # the generic estimator with onsets: about 6 minutes on 2 busy cores (600 s, 3 healthy
+    # logs, single faults)
+    case, log = _three_tank_log([{"id": "F_L3", "relative": 0.4, "start": 200.0}])
+    d = diagnose(case, log, max_faults=1, calibration_logs_n=3)
     assert d.method == "generic" and d.detection.detected
     assert d.map == ("F_L3",) and d.hypotheses[0].posterior > 0.9
     onset, sd = d.hypotheses[0].onsets["F_L3"]
@@ -426,35 +434,14 @@ def test_a_pump_gain_loss_is_found_at_its_onset_when_the_healthy_parameters_are_
     # centres, the onset grid put a pump-gain loss from 200 s at 26 s (a loss from the start
     # stands in for the pump gain's offset) and the fit was not adequate; the second grid
     # from the diagnosis' healthy fit finds it (about a minute on 2 cores)
-    import sys
-
-    if sys.version_info >= (3, 11):
-        import tomllib
-    else:  # pragma: no cover
-        import tomli as tomllib
-    from counterfault.io.builtin import builtin_path
-    from counterfault.io.scenario import parse_scenario
-
-    data = tomllib.loads(builtin_path("three-tank").read_text())
-    data["faults"] = [{"id": "F_P1", "magnitude": 0.0125, "start": 200.0}]
-    data["duration"] = 600.0
-    data.pop("robustness", None)
-    case = parse_scenario(data).case()
     drawn = {
         "A": 0.018913, "S_n": 4.4605e-05, "az13": 0.49417, "az32": 0.51989, "az20": 0.52709,
         "k_p1": 0.75075, "k_p2": 1.2367,
     }  # fmt: skip
-    res = simulate(
-        case.plant,
-        [replace(case.factual, parameters={**case.factual.parameters, **drawn})],
-        controller=case.controller,
-        exogenous=case.exogenous,
-        options=replace(case.options, record_rate=10.0),
-        sensors=case.sensors,
-        seeds=(943883,),
-        nominal=case.nominal,
+    case, log = _three_tank_log(
+        [{"id": "F_P1", "magnitude": 0.0125, "start": 200.0}], drawn, seed=943883
     )
-    d = diagnose(case, Log.from_result(res, 0), max_faults=1, calibration_logs_n=3)
+    d = diagnose(case, log, max_faults=1, calibration_logs_n=3)
     assert d.explained and d.map == ("F_P1",)
     h = next(h for h in d.hypotheses if h.faults == ("F_P1",))
     onset, sd = h.onsets["F_P1"]
