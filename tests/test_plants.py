@@ -1,10 +1,12 @@
 """Plants from files, and the three-tank plant: its physics against SciPy and by hand."""
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+import tomllib
 from scipy.integrate import solve_ivp
 from typer.testing import CliRunner
 
@@ -46,6 +48,35 @@ def test_the_motor_file_declares_the_built_in_motor():
     assert {s: a.initial[s](p, u) for s in a.state_names} == {
         s: b.initial[s](p, u) for s in b.state_names
     }
+
+
+def test_the_winding_share_of_r0_at_one_gives_the_papers_motor_bit_for_bit():
+    # chi_w = 1 (the default): R_a = (R0 + FEF1)(1 + 1 * alpha dT) and P_cu = i^2 R_a * (x / x)
+    # must be the paper's eq. 5 and i^2 R_a to the last bit (1 * a = a and x / x = 1 exactly
+    # in IEEE 754); a heating world of 30 s with the overheating scenario's faults
+    data = tomllib.loads(MOTOR_FILE.read_text())
+    data["algebraics"]["R_a"]["expr"] = "(R0 + FEF1) * (1 + alpha_cu * (T_w - T_ref))"
+    data["algebraics"]["P_cu"]["expr"] = "i_a ** 2 * R_a"
+    paper = plant_from_data(data, "<the paper's R_a and P_cu>")
+    case = load_scenario("overheating").model_copy(update={"duration": 30.0}).case()
+    opts = replace(case.options, record_rate=1000.0)
+    runs = [
+        simulate(
+            plant,
+            [case.factual],
+            controller=case.controller,
+            exogenous=case.exogenous,
+            options=opts,
+            sensors=case.sensors,
+            seeds=(case.seed,),
+            nominal=case.nominal,
+        )
+        for plant in (case.plant, paper)
+    ]
+    for c in ("T_w", "T_h", "i_a", "omega"):
+        a, b = (r.channel(c, 0) for r in runs)
+        assert np.array_equal(a.view(np.uint64), b.view(np.uint64)), c
+    assert float(runs[0].channel("T_w", 0)[-1]) > float(runs[0].channel("T_w", 0)[0]) + 1.0
 
 
 def test_a_scenario_on_the_motor_file_gives_the_built_in_results_bit_for_bit(tmp_path):

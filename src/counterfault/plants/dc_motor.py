@@ -64,6 +64,14 @@ def _params(edition: str) -> tuple[Parameter, ...]:
         Parameter("alpha_cu", 0.00393, "1/K", "copper temperature coefficient", source=ds),
         Parameter("T_ref", 25.0 + ZERO_C, "K", "reference temperature of R0 (25 degC)", source=ds),
         Parameter(
+            "chi_w",
+            1.0,
+            "1",
+            "winding share of R0: the rest (graphite brushes, commutator, leads) stays at"
+            " T_ref and heats no node of the thermal network",
+            source="counterfault: all of R0 in the copper (a model-form allowance in estimation)",
+        ),
+        Parameter(
             "tau_C",
             0.7 * _TF0,
             "N*m",
@@ -175,7 +183,7 @@ def dc_motor(edition: str = "current") -> Plant:
                 "R_a",
                 "ohm",
                 "armature resistance, eq. 5 (FEF1: R0 -> R0 + dR)",
-                E("(R0 + FEF1) * (1 + alpha_cu * (T_w - T_ref))"),
+                E("(R0 + FEF1) * (1 + chi_w * alpha_cu * (T_w - T_ref))"),
             ),
             Algebraic("k_m", "V*s/rad", "motor constant (FEF4: k -> k - dk)", E("k - FEF4")),
             Algebraic("e_b", "V", "back-EMF k*omega", E("k_m * omega")),
@@ -210,7 +218,16 @@ def dc_motor(edition: str = "current") -> Plant:
                 E("gate(theta, fmf4_theta0, fmf4_delta)"),
             ),
             Algebraic("M_p", "N*m", "angle-dependent disturbance torque (FMF4)", E("FMF4 * g_p")),
-            Algebraic("P_cu", "W", "copper loss i_a^2 R_a", E("i_a ** 2 * R_a")),
+            Algebraic(
+                "P_cu",
+                "W",
+                "copper loss in the winding: i_a^2 R_a times the winding's share of R_a",
+                # the share is exactly 1 at chi_w = 1 (x / x): the same bits as i_a^2 R_a
+                E(
+                    "i_a ** 2 * R_a * (chi_w * (1 + alpha_cu * (T_w - T_ref))"
+                    " / (1 + chi_w * alpha_cu * (T_w - T_ref)))"
+                ),
+            ),
             Algebraic(
                 "P_h", "W", "mechanical loss heating the housing", E("eta_h * k_v * omega ** 2")
             ),
@@ -305,6 +322,10 @@ def dc_motor(edition: str = "current") -> Plant:
             report=("T_w",),
             reduced_model="counterfault.plants.dc_motor_abduction",
             substitute=("i", "omega"),
+            # chi_w (the winding's share of R0) is neither drawn by a robustness study nor
+            # fitted here: the reduced model fits it (its TOLERANCES); given a prior here, the
+            # decoupled fit of a fault with its onset to find stopped in a valley of chi_w
+            # (onset 205 s for 200 s, chi_w 1.09, the current's RMS residual 5.6)
         ),
         symptoms=SYMPTOMS,
         panels=(
