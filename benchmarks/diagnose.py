@@ -147,7 +147,7 @@ def _tolerances(case: Any) -> dict[str, float]:
 
     rm = reduced_model(case.plant)
     if rm is not None:
-        return {p: rm.DEFAULT_TOLERANCE for p in rm.UNCERTAIN}
+        return rm.tolerances()
     return dict(case.plant.estimation.tolerances(case.plant))
 
 

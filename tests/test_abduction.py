@@ -129,6 +129,35 @@ def test_the_hidden_winding_temperature_is_recovered_and_its_band_covers_it(esti
     assert np.all(est[0] <= est[1]) and np.all(est[1] <= est[2])
 
 
+def _bin_means(t, x, n, B):
+    k = np.floor(t / B).astype(int)
+    m = k < n
+    return np.bincount(k[m], weights=x[m], minlength=n) / np.bincount(k[m], minlength=n)
+
+
+def test_a_share_of_r0_outside_the_winding_is_estimated_and_carried_into_the_t_w_band(case):
+    # chi_w = 0.9: a tenth of R0 (brushes, leads) at T_ref and heating no node.  The log
+    # determines chi_w to about +-0.045 (measured 0.944 +- 0.043 here, 1.023 +- 0.044 for
+    # chi_w = 1): the housing temperature measures the heat, the voltage the resistance.
+    # Asked: chi_w within 3 of its own sd of 0.9 and that sd below 0.08 (the prior's is
+    # 0.087), and the 95 % band covering >= 90 % of the bins after the first two (the T_w test
+    # above asks the same of chi_w = 1).  On these nominal parameters alpha alone absorbs
+    # chi_w (held at 1: alpha 0.00353 = 0.9 alpha_cu, T_w within 0.1 K); with parameters drawn
+    # from their priors it did not (benchmarks/diagnose.py's brush kind, T_w off by up to 9 %
+    # of the rise on 4 of 10 logs), which is why the fit carries chi_w.
+    world = replace(case.factual, parameters={**case.factual.parameters, "chi_w": 0.9})
+    res, log = _log_of(case, world)
+    est = abduce(case, log)
+    pe = est.parameters["chi_w"]
+    assert pe.determined_by == "data"
+    assert abs(pe.estimate - 0.9) < 3.0 * pe.sd and pe.sd < 0.08
+    n = len(est.hidden_t)
+    truth = _bin_means(res.time, res.channel("T_w", 0), n, est.bin_width)[2:]
+    band = est.hidden["T_w"][:, 2:]
+    assert np.mean((band[0] <= truth) & (truth <= band[2])) >= 0.9
+    assert "chi_w" not in abduce(case, log, tolerances={"chi_w": 0.0}).parameters
+
+
 def test_the_inertia_is_fitted_on_the_acceleration_and_held_where_the_log_has_none(case, logged):
     # the load step's speed transient informs J: fitted on the acceleration's trend it is the
     # rotor's 1.42e-5 kg m^2 within 5 % (fitted on the samples' speed ripple it came out at

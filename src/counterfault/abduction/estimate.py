@@ -208,7 +208,7 @@ def _fit_reduced(
             f" {f.end:g} s): the reduced model assumes each fault acts over the whole log"
             " (method='generic' estimates it)"
         )
-    tol = {p: rm.DEFAULT_TOLERANCE for p in rm.UNCERTAIN}
+    tol = rm.tolerances()
     for p, v in (tolerances or {}).items():
         if p not in plant.parameter_names:
             raise AbductionError(f"prior for unknown parameter {p!r}")

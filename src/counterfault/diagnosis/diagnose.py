@@ -648,7 +648,7 @@ class _Ctx:
             from counterfault.abduction.estimate import reduced_model
 
             rm = reduced_model(plant)
-            tol = {p: rm.DEFAULT_TOLERANCE for p in rm.UNCERTAIN}
+            tol = rm.tolerances()
         tol.update(self.tol)
         return tol
 

@@ -4,9 +4,9 @@ The estimator does not integrate the full closed loop at 10 kHz.  It fits the lo
 means* (default 1 s) with a model in which the electromechanics is quasi-static and only the
 thermal network is integrated (ABDUCTION.md "staged estimator"):
 
-    mean(u)  = R0 (1 + alpha (T_w - T_ref)) mean(i) + k mean(omega) + FEF2 + FEF3 mean(g_c)
+    mean(u)  = R0 (1 + chi_w alpha (T_w - T_ref)) mean(i) + k mean(omega) + FEF2 + FEF3 mean(g_c)
     k mean(i) = mean(M_L) + tau_C f_1 + tau_S f_2 + k_r mean(omega) + J (omega_end - omega_start)/B
-    C_w dT_w/dt = mean(i^2) R(T_w) - (T_w - T_h)/R_wh
+    C_w dT_w/dt = mean(i^2) chi_w R0 (1 + alpha (T_w - T_ref)) - (T_w - T_h)/R_wh
     C_h dT_h/dt = eta_h k_r mean(omega^2) + (T_w - T_h)/R_wh - (T_h - T_a)/R_ha
 
 Every parameter above is the *effective* one of the faulty plant (k is k0 - FEF4, k_r is
@@ -49,6 +49,7 @@ PARAMETERS = (
     "C_w",
     "C_h",
     "eta_h",
+    "chi_w",
 )
 ADDITIVE_FAULTS = ("FEF2", "FEF3")
 SECTOR_FAULTS = ("FEF3",)
@@ -78,7 +79,23 @@ UNCERTAIN = (
     "C_w",
     "C_h",
     "eta_h",
+    "chi_w",
 )
+#: priors other than DEFAULT_TOLERANCE.  chi_w, the share of R0 in the winding's copper
+#: (the rest: graphite brushes, commutator, leads, at no node's temperature), is 1 in the
+#: simulated motor; its prior is a model-form allowance.  Without it the resistance method
+#: ties T_w to R(t) through all of R0: a brush drop that grows with the current (0.04 V/A,
+#: about 12 % of R0) was fitted with white residuals and a T_w band that missed the truth by
+#: up to 9 % of the rise on 4 of 10 logs; with it chi_w came out 0.89-0.92 +- 0.05 and every
+#: band covered (benchmarks/diagnose.py's brush_current kind).  The log determines chi_w to
+#: about +-0.05 (the housing temperature measures the heat, the voltage the resistance), so
+#: the prior's width matters little; above 1 it stands for heat the copper model misses.
+TOLERANCES = {"chi_w": 0.15}
+
+
+def tolerances() -> dict[str, float]:
+    """Relative half-width of each uncertain parameter's healthy-value prior (uniform)."""
+    return {p: TOLERANCES.get(p, DEFAULT_TOLERANCE) for p in UNCERTAIN}
 
 
 def single_speed_note(features: Features) -> str | None:
@@ -209,7 +226,7 @@ def gate_pattern(v: Mapping[str, float], F: Features) -> np.ndarray | None:
     if F.gdu is None:
         return None
     hid = hidden(v, F)
-    R = v["R0"] * (1.0 + v["alpha_cu"] * (hid["T_w"] - F.T_ref))
+    R = v["R0"] * (1.0 + v["chi_w"] * v["alpha_cu"] * (hid["T_w"] - F.T_ref))
     out = F.gdu - R * F.gdi - v["k"] * F.gdw
     return np.where(F.use_g, out, np.nan)
 
@@ -544,7 +561,9 @@ def hidden(v: Mapping[str, float], F: Features) -> dict[str, np.ndarray]:
     global _THERMAL
     if _THERMAL is None:
         _THERMAL = _thermal_kernel()
-    par = (v["R0"], v["alpha_cu"], v["R_wh"], v["R_ha"], v["C_w"], v["C_h"], v["eta_h"], v["k_r"])
+    # the winding's own resistance chi_w R0 (1 + alpha (T_w - T_ref)) heats it
+    R0w = v["R0"] * v["chi_w"]
+    par = (R0w, v["alpha_cu"], v["R_wh"], v["R_ha"], v["C_w"], v["C_h"], v["eta_h"], v["k_r"])
     key = (id(F), *par)
     hit = _HIDDEN_MEMO.get(key)
     if hit is not None and hit[0] is F:
@@ -566,7 +585,7 @@ def hidden(v: Mapping[str, float], F: Features) -> dict[str, np.ndarray]:
 def predict(v: Mapping[str, float], F: Features) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """(measured, model) bin means of each residual channel under the values ``v``."""
     hid = hidden(v, F)
-    R = v["R0"] * (1.0 + v["alpha_cu"] * (hid["T_w"] - F.T_ref))
+    R = v["R0"] * (1.0 + v["chi_w"] * v["alpha_cu"] * (hid["T_w"] - F.T_ref))
     u_model = R * F.ie + v["k"] * F.we + v.get("FEF2", 0.0) + v.get("FEF3", 0.0) * F.gc
     torque = F.ML + v["tau_C"] * F.f1 + v["tau_S"] * F.f2 + v["k_r"] * F.w
     torque = torque + v["J"] * F.dws + F.J0 * (F.dw - F.dws)
@@ -626,5 +645,5 @@ def start_values(F: Features, nominal: Mapping[str, float], fit: list[str]) -> d
     )
     Rc = float(np.median(r))
     if "R0" in fit and Rc > 0:
-        out["R0"] = Rc / (1.0 + nominal["alpha_cu"] * (F.Tw0 - F.T_ref))
+        out["R0"] = Rc / (1.0 + nominal["chi_w"] * nominal["alpha_cu"] * (F.Tw0 - F.T_ref))
     return out
