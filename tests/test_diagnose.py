@@ -261,6 +261,37 @@ def test_bad_arguments_are_refused_naming_them(case, cal, fmf1):
         diagnose(case, log, calibration=other)
 
 
+def test_the_calibration_logs_are_the_same_on_one_thread_and_on_two(monkeypatch):
+    # calibration_logs runs its batches on threads of their own (one engine thread each, a
+    # whole number of vector widths): a world's bits do not depend on its batch or lane, so
+    # 9 logs made in pieces on two threads must equal those made in turn on one, bit for bit
+    # (the memory cap set low, so that the pieces are also smaller than the logs' count)
+    import numba
+
+    import counterfault.diagnosis.diagnose as dg
+    from counterfault.plants import dc_motor_abduction as rm
+
+    case = load_scenario("overheating").model_copy(update={"duration": 5.0}).case()
+    tol = rm.tolerances()
+    before = numba.get_num_threads()
+    runs = {}
+    try:
+        for threads, cap in ((1, 1e12), (2, 4e6)):
+            numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+            monkeypatch.setattr(dg, "CALIBRATION_BYTES", cap)
+            runs[threads] = dg.calibration_logs(case, tol, 9, 1000.0)
+    finally:
+        numba.set_num_threads(before)
+    assert len(runs[1]) == len(runs[2]) == 9
+    for a, b in zip(runs[1], runs[2], strict=True):
+        assert set(a.channels) == set(b.channels)
+        for c in a.channels:
+            assert np.array_equal(a.channels[c].values, b.channels[c].values), c
+            assert np.array_equal(a.channels[c].t, b.channels[c].t), c
+    # different logs: each world its parameters and noise
+    assert not np.array_equal(runs[1][0].channels["i"].values, runs[1][1].channels["i"].values)
+
+
 def _short_toml() -> str:
     import re
 

@@ -345,8 +345,18 @@ def _calibration_worlds(case: Any, tol: Mapping[str, float], n: int, seed: int) 
 
 def calibration_logs(case: Any, tol: Mapping[str, float], n: int, rate: float) -> list[Any]:
     """``n`` healthy logs of ``case``'s test, parameters drawn from their priors, each with its
-    own noise; simulated in batched engine calls (worlds the batch axis)."""
+    own noise; simulated in batched engine calls (worlds the batch axis).
+
+    The engine gives a batch a second thread only from 32 worlds (its chunks' false sharing),
+    and the records of a long test cap a batch far below that (1200 s at 1 kHz: 6 worlds in
+    1.5 GB), so the batches themselves run on threads of their own, one engine thread each:
+    each is a whole number of vector widths, and those running at once hold no more records
+    than one batch of ``chunk`` worlds would (rounded up to whole vectors).  A world's bits do
+    not depend on its batch or lane, so the logs are the same either way."""
+    import numba
+
     from counterfault.abduction.log import Log
+    from counterfault.sim.codegen import vector_lanes
     from counterfault.sim.engine import simulate
 
     plant = case.plant
@@ -355,9 +365,18 @@ def calibration_logs(case: Any, tol: Mapping[str, float], n: int, rate: float) -
     per_world *= len(plant.state_names) + len(plant.actuators) + 2 * len(plant.sensors) + 8
     chunk = max(1, int(CALIBRATION_BYTES / max(per_world, 1.0)))
     seeds = tuple(int(s) for s in np.random.SeedSequence([case.seed, 0xCA1]).generate_state(n))
-    logs = []
-    for k in range(0, n, chunk):
-        ws = [replace(w, group=j) for j, w in enumerate(worlds[k : k + chunk])]
+    threads = max(1, min(numba.get_num_threads(), os.cpu_count() or 1))
+    lanes = vector_lanes()
+    if threads > 1 and n > lanes:
+        piece = max(lanes, min(chunk // threads, -(-n // threads)) // lanes * lanes)
+    else:
+        threads, piece = 1, chunk
+    starts = list(range(0, n, piece))
+
+    def run(k: int) -> list[Any]:
+        if threads > 1:
+            numba.set_num_threads(1)  # this thread's setting: its batch runs on it alone
+        ws = [replace(w, group=j) for j, w in enumerate(worlds[k : k + piece])]
         res = simulate(
             plant,
             ws,
@@ -365,12 +384,17 @@ def calibration_logs(case: Any, tol: Mapping[str, float], n: int, rate: float) -
             exogenous=case.exogenous,
             options=replace(case.options, record_rate=rate),
             sensors=case.sensors,
-            seeds=seeds[k : k + chunk],
+            seeds=seeds[k : k + piece],
             nominal=case.nominal,
         )
-        logs += [Log.from_result(res, j) for j in range(len(ws))]
-        del res
-    return logs
+        return [Log.from_result(res, j) for j in range(len(ws))]
+
+    if threads == 1 or len(starts) == 1:
+        return [lg for k in starts for lg in run(k)]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(threads, "counterfault-calibration") as pool:
+        return [lg for part in pool.map(run, starts) for lg in part]
 
 
 def _log_rate(log: Any, plant: Any) -> float:
