@@ -491,8 +491,12 @@ def _metrics(recs: list[dict], iso: _Iso, cands: list[str], emds: dict | None = 
     for r in faulty:
         if not r["map"] or r["map"] == r["truth"]:
             continue
+        # a truth below its minimum detectable size is one the analysis called not reliably
+        # told from the healthy plant, so from any fault whose effect is as small
+        weak = sorted(f for f, x in r["ratio"].items() if x < 1.0)
         for b in set(r["map"]) - set(r["truth"]):
             reasons = [(a, iso.why_confusable(a, b)) for a in r["truth"]]
+            reasons += [(a, f"below its MDS ({r['ratio'][a]:.2f}x)") for a in weak]
             why = next((f"{a}: {w}" for a, w in reasons if w), None)
             key = f"{'+'.join(r['truth'])} -> {b}"
             e = pairs.setdefault(key, {"n": 0, "isolability": why})
