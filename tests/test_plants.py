@@ -51,12 +51,14 @@ def test_the_motor_file_declares_the_built_in_motor():
 
 
 def test_the_winding_share_of_r0_at_one_gives_the_papers_motor_bit_for_bit():
-    # chi_w = 1 (the default): R_a = (R0 + FEF1)(1 + 1 * alpha dT) and P_cu = i^2 R_a * (x / x)
-    # must be the paper's eq. 5 and i^2 R_a to the last bit (1 * a = a and x / x = 1 exactly
-    # in IEEE 754); a heating world of 30 s with the overheating scenario's faults
+    # chi_w = 1 (the default): R_a = R_c (1 + 1 * alpha dT) and P_cu = i^2 (R_a - 0 * R_c) must
+    # be the paper's eq. 5 and i^2 R_a to the last bit (1 * a = a, a - 0 = a exactly in IEEE
+    # 754, fused or not); a heating world of 30 s with the overheating scenario's faults
     data = tomllib.loads(MOTOR_FILE.read_text())
+    del data["algebraics"]["R_c"]
     data["algebraics"]["R_a"]["expr"] = "(R0 + FEF1) * (1 + alpha_cu * (T_w - T_ref))"
     data["algebraics"]["P_cu"]["expr"] = "i_a ** 2 * R_a"
+    data["faults"]["FEF1"]["mechanism"] = "R_a"
     paper = plant_from_data(data, "<the paper's R_a and P_cu>")
     case = load_scenario("overheating").model_copy(update={"duration": 30.0}).case()
     opts = replace(case.options, record_rate=1000.0)

@@ -180,10 +180,13 @@ def dc_motor(edition: str = "current") -> Plant:
         ),
         algebraics=(
             Algebraic(
+                "R_c", "ohm", "armature resistance at T_ref (FEF1: R0 -> R0 + dR)", E("R0 + FEF1")
+            ),
+            Algebraic(
                 "R_a",
                 "ohm",
-                "armature resistance, eq. 5 (FEF1: R0 -> R0 + dR)",
-                E("(R0 + FEF1) * (1 + chi_w * alpha_cu * (T_w - T_ref))"),
+                "armature resistance, eq. 5 (the winding's share chi_w at T_w)",
+                E("R_c * (1 + chi_w * alpha_cu * (T_w - T_ref))"),
             ),
             Algebraic("k_m", "V*s/rad", "motor constant (FEF4: k -> k - dk)", E("k - FEF4")),
             Algebraic("e_b", "V", "back-EMF k*omega", E("k_m * omega")),
@@ -221,12 +224,10 @@ def dc_motor(edition: str = "current") -> Plant:
             Algebraic(
                 "P_cu",
                 "W",
-                "copper loss in the winding: i_a^2 R_a times the winding's share of R_a",
-                # the share is exactly 1 at chi_w = 1 (x / x): the same bits as i_a^2 R_a
-                E(
-                    "i_a ** 2 * R_a * (chi_w * (1 + alpha_cu * (T_w - T_ref))"
-                    " / (1 + chi_w * alpha_cu * (T_w - T_ref)))"
-                ),
+                "copper loss in the winding: i_a^2 (R_a less the share of R_c outside it)",
+                # at chi_w = 1 the share is exactly 0: the same bits as i_a^2 R_a (written as
+                # R_a * share with a division it cost the engine 4 % a step)
+                E("i_a ** 2 * (R_a - (1 - chi_w) * R_c)"),
             ),
             Algebraic(
                 "P_h", "W", "mechanical loss heating the housing", E("eta_h * k_v * omega ** 2")
@@ -251,7 +252,7 @@ def dc_motor(edition: str = "current") -> Plant:
         ),
         faults=(
             FaultDef(
-                "FEF1", "armature resistance increase R0 -> R0 + dR", "R_a", "ohm", relative_to="R0"
+                "FEF1", "armature resistance increase R0 -> R0 + dR", "R_c", "ohm", relative_to="R0"
             ),
             FaultDef("FEF2", "brush/commutator voltage drop", "u_drop", "V"),
             FaultDef(
