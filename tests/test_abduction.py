@@ -361,3 +361,21 @@ def test_a_fixed_seed_abduction_study_agrees_with_the_truth_more_than_the_nomina
     for c in ab.criteria:
         miss = ~t[f"success[{c.key}]"]
         assert not (miss & t[f"robust[{c.key}]"]).any()
+
+
+def test_the_covariance_weights_each_channel_by_its_residuals_structure():
+    # a channel whose residuals follow a course of their own (structure s > 1: the
+    # batch-means long-run variance over the variance) informs the parameters s times less;
+    # white ones (s <= 1) and the prior rows keep their weight; a NaN structure (too few
+    # bins) leaves its channel as it is.  Exact up to rounding: 1e-12 relative.
+    from counterfault.abduction.estimate import _weighted_information
+
+    rng = np.random.default_rng(5)
+    J = rng.normal(size=(12, 3))
+    r = {"a": np.zeros(4), "b": np.zeros(5), "c": np.zeros(1)}
+    info = _weighted_information(J, r, ("a", "b", "c"), {"a": 4.0, "b": 0.5, "c": float("nan")})
+    Ja, Jb, Jc, Jp = J[:4], J[4:9], J[9:10], J[10:]
+    want = Ja.T @ Ja / 4.0 + Jb.T @ Jb + Jc.T @ Jc + Jp.T @ Jp
+    assert np.allclose(info, want, rtol=1e-12, atol=0.0)
+    plain = _weighted_information(J, r, ("a", "b", "c"), {})
+    assert np.allclose(plain, J.T @ J, rtol=1e-12, atol=0.0)
