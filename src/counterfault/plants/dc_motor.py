@@ -226,7 +226,7 @@ def dc_motor(edition: str = "current") -> Plant:
                 "W",
                 "copper loss in the winding: i_a^2 (R_a less the share of R_c outside it)",
                 # at chi_w = 1 the share is exactly 0: the same bits as i_a^2 R_a (written as
-                # R_a * share with a division it cost the engine 4 % a step)
+                # R_a * share with a division it cost the engine about 5 % a step)
                 E("i_a ** 2 * (R_a - (1 - chi_w) * R_c)"),
             ),
             Algebraic(
