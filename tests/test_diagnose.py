@@ -410,6 +410,16 @@ def test_cli_explain_candidates_refuses_unknown_faults(tmp_path, fmf1):
     scen.write_text(_short_toml())
     r = CliRunner().invoke(app, ["explain", str(scen), "--candidates", "auto"])
     assert r.exit_code == 2 and "--candidates needs --log" in r.output
+    for extra in (["--calibration-cache", str(tmp_path / "c")], ["--no-calibration-cache"]):
+        r = CliRunner().invoke(app, ["explain", str(scen), "--log", str(traj), *extra])
+        assert r.exit_code == 2 and "need --candidates auto" in r.output, r.output
+        assert not (tmp_path / "c").exists()
+    r = CliRunner().invoke(
+        app,
+        ["explain", str(scen), "--log", str(traj), "--candidates", "auto"]
+        + ["--calibration-cache", str(tmp_path / "c"), "--no-calibration-cache"],
+    )
+    assert r.exit_code == 2 and "exclude each other" in r.output
     r = CliRunner().invoke(
         app, ["explain", str(scen), "--log", str(traj), "--candidates", "FEF4,NOPE"]
     )

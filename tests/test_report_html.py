@@ -480,10 +480,14 @@ def test_explain_over_the_diagnosis_writes_its_report(diagnosis_out):
     folder = diagnosis_out.parent
     out = folder / "auto"
     args = ["explain", str(folder / "short.toml"), "--log", str(folder / "log.parquet")]
+    cal = folder / "calibrations"
     r = CliRunner().invoke(
-        app, [*args, "--candidates", "auto", "--samples", "2", "--out", str(out)]
+        app,
+        [*args, "--candidates", "auto", "--samples", "2", "--out", str(out)]
+        + ["--calibration-cache", str(cal)],
     )
     assert r.exit_code == 0, r.output
+    assert len(list(cal.glob("*.json"))) == 1  # the diagnosis' threshold kept where asked
     d = next(p for p in out.iterdir() if p.is_dir())
     page = (d / "report.html").read_text()
     assert r.output.replace("\n", "").endswith(f"wrote {d / 'report.html'}")

@@ -355,6 +355,20 @@ def explain(
             " or comma-separated faults of the scenario (the candidate set)"
         ),
     ] = None,
+    calibration_cache: Annotated[
+        Path | None,
+        typer.Option(
+            help="with --candidates auto: the folder the diagnosis' detection threshold is kept"
+            " in and reused from (default: calibrations/ beside the kernel cache)"
+        ),
+    ] = None,
+    no_calibration_cache: Annotated[
+        bool,
+        typer.Option(
+            "--no-calibration-cache",
+            help="with --candidates auto: calibrate the detection threshold afresh, keep nothing",
+        ),
+    ] = False,
     html: HtmlOpt = True,
 ) -> None:
     """Counterfactual fault removal: table of scores, events and verdicts per symptom.
@@ -366,8 +380,17 @@ def explain(
     diagnosis' credible hypotheses.
     """
     _check_out(out_dir)
+    _check_out(calibration_cache, "--calibration-cache")
     pending: list[Any] | None = [] if html else None
     with _user_errors():
+        auto = candidates is not None and candidates.strip() == "auto"
+        if (calibration_cache is not None or no_calibration_cache) and not auto:
+            raise ValueError(
+                "--calibration-cache and --no-calibration-cache need --candidates auto (only a"
+                " diagnosis calibrates a detection threshold)"
+            )
+        if calibration_cache is not None and no_calibration_cache:
+            raise ValueError("--calibration-cache and --no-calibration-cache exclude each other")
         sc = _load(scenario)
         if sc.analysis is None:
             raise ValueError(
@@ -380,6 +403,7 @@ def explain(
 
             sc = candidate_scenario(sc, candidates)
         elif candidates is not None:
+            from counterfault.diagnosis.calibration_cache import default_folder
             from counterfault.diagnosis.mixed import explain_auto_cli
 
             result, mx = explain_auto_cli(
@@ -390,6 +414,9 @@ def explain(
                 out_dir,
                 as_json,
                 out,
+                calibration_cache=(
+                    None if no_calibration_cache else (calibration_cache or default_folder())
+                ),
             )
             if as_json:
                 print(_dumps(result))

@@ -160,10 +160,18 @@ def candidate_scenario(sc: Any, candidates: str) -> Any:
 
 
 def explain_auto_cli(
-    sc: Any, log: Any, healthy_log: Any, samples: int, out_dir: Any, as_json: bool, console: Any
+    sc: Any,
+    log: Any,
+    healthy_log: Any,
+    samples: int,
+    out_dir: Any,
+    as_json: bool,
+    console: Any,
+    calibration_cache: Any = None,
 ) -> tuple[dict[str, Any], MixedExplanation]:
     """``explain --log --candidates auto``: diagnose, mix, print or write (the CLI's part);
-    the JSON result and the explanation (for the CLI's report.html)."""
+    the JSON result and the explanation (for the CLI's report.html).  ``calibration_cache``:
+    the folder the detection threshold is kept in (None: calibrate afresh, keep nothing)."""
     from counterfault.report.tables import to_json
 
     ab = getattr(sc, "abduction", None)
@@ -175,9 +183,7 @@ def explain_auto_cli(
             adequacy_limit=ab.adequacy_limit,
             method=ab.method,  # the scenario's estimator, as `diagnose` takes it
         )
-    from counterfault.diagnosis.calibration_cache import default_folder
-
-    kw["calibration_cache"] = default_folder()  # as `diagnose` does: the threshold is reused
+    kw["calibration_cache"] = calibration_cache  # as `diagnose` does: the threshold is reused
     mx = explain_over_diagnosis(sc.case(), log, samples=samples, healthy_log=healthy_log, **kw)
     result = mx.to_dict()
     lines = mx.lines()
