@@ -138,3 +138,20 @@ def test_summary_json_gives_each_trajectory_column_in_the_plants_own_unit(tmp_pa
     assert list(units) == header and all(units.values())
     assert units["h1"] == units["h1_meas"] == units["ref_h2"] == "m" and units["q1"] == "m^3/s"
     assert "K" not in units.values()
+
+
+def test_every_commands_help_shows_its_options_in_full_at_80_columns():
+    # rich cuts a cell that does not fit its column with an ellipsis: an option name cut so
+    # ("--no-allow-unstab…", "--no-calibration-ca…") is one a user cannot type from the help
+    names = sorted(typer.main.get_command(app).commands)
+    assert {"explain", "simulate", "diagnose"} <= set(names)
+    for name in names:
+        r = runner.invoke(app, [name, "--help"], env={"COLUMNS": "80"})
+        assert r.exit_code == 0, (name, r.output)
+        assert "…" not in r.output, (name, r.output)
+        assert max(len(line) for line in r.output.splitlines()) <= 80, name
+
+
+def test_explain_refuses_a_negative_sample_count_with_exit_2():
+    r = runner.invoke(app, ["explain", "overheating", "--samples", "-1"])
+    assert r.exit_code == 2 and "--samples must be 0 or more, got -1" in r.output

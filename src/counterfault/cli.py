@@ -162,7 +162,9 @@ def simulate(
     fmt: Annotated[Fmt, typer.Option("--format", help="trajectory file format")] = Fmt.csv,
     duration: Annotated[float | None, typer.Option(help=r"override the duration \[s]")] = None,
     figure: Annotated[bool, typer.Option(help="write figure.png")] = True,
-    allow_unstable: Annotated[bool, typer.Option(help="run even beyond the dt bound")] = False,
+    allow_unstable: Annotated[
+        bool, typer.Option("--allow-unstable", help="run even beyond the dt bound")
+    ] = False,
 ) -> None:
     """Simulate the scenario's factual world; write the trajectory, summary.json, a figure."""
     from dataclasses import replace
@@ -342,7 +344,7 @@ def explain(
         Path | None, typer.Option(help="column/unit map (TOML) for a foreign log")
     ] = None,
     samples: Annotated[
-        int, typer.Option(min=0, help="posterior samples per verdict probability (with --log)")
+        int, typer.Option(help="posterior samples per verdict probability (with --log), >= 0")
     ] = 16,
     healthy_log: Annotated[
         Path | None,
@@ -383,6 +385,8 @@ def explain(
     _check_out(calibration_cache, "--calibration-cache")
     pending: list[Any] | None = [] if html else None
     with _user_errors():
+        if samples < 0:
+            raise ValueError(f"--samples must be 0 or more, got {samples}")
         auto = candidates is not None and candidates.strip() == "auto"
         if (calibration_cache is not None or no_calibration_cache) and not auto:
             raise ValueError(
