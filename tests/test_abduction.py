@@ -368,14 +368,14 @@ def test_the_covariance_weights_each_channel_by_its_residuals_structure():
     # batch-means long-run variance over the variance) informs the parameters s times less;
     # white ones (s <= 1) and the prior rows keep their weight; a NaN structure (too few
     # bins) leaves its channel as it is.  Exact up to rounding: 1e-12 relative.
-    from counterfault.abduction.estimate import _weighted_information
+    from counterfault.abduction.problem import structure_weighted_information as weighted
 
     rng = np.random.default_rng(5)
     J = rng.normal(size=(12, 3))
     r = {"a": np.zeros(4), "b": np.zeros(5), "c": np.zeros(1)}
-    info = _weighted_information(J, r, ("a", "b", "c"), {"a": 4.0, "b": 0.5, "c": float("nan")})
+    info = weighted(J, r, ("a", "b", "c"), {"a": 4.0, "b": 0.5, "c": float("nan")})
     Ja, Jb, Jc, Jp = J[:4], J[4:9], J[9:10], J[10:]
     want = Ja.T @ Ja / 4.0 + Jb.T @ Jb + Jc.T @ Jc + Jp.T @ Jp
     assert np.allclose(info, want, rtol=1e-12, atol=0.0)
-    plain = _weighted_information(J, r, ("a", "b", "c"), {})
+    plain = weighted(J, r, ("a", "b", "c"), {})
     assert np.allclose(plain, J.T @ J, rtol=1e-12, atol=0.0)

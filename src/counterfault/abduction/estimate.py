@@ -47,6 +47,7 @@ from counterfault.abduction.problem import (
     _sensor_table,
     one_blas_thread,
     residual_structure,
+    structure_weighted_information,
 )
 from counterfault.scm.interventions import World
 from counterfault.scm.model import Plant
@@ -332,7 +333,7 @@ def _fit_reduced(
     chi2 = float(sum(np.sum(r[c] ** 2) for c in channels))
     s2 = max(1.0, chi2 / max(n_data - len(names), 1))
     Jm = sol.jac
-    cov = np.linalg.pinv(_weighted_information(Jm, r, channels, structure)) * s2
+    cov = np.linalg.pinv(structure_weighted_information(Jm, r, channels, structure)) * s2
     cov = 0.5 * (cov + cov.T)  # symmetric (sampled by eigendecomposition: PSD suffices)
     sd_x = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     v = values(sol.x)
@@ -428,33 +429,6 @@ def _fit_reduced(
         information=Jm.T @ Jm,
         patterns=_patterns(rm, v, F),
     )
-
-
-def _weighted_information(
-    Jm: np.ndarray,
-    r: Mapping[str, np.ndarray],
-    channels: Sequence[str],
-    structure: Mapping[str, float],
-) -> np.ndarray:
-    """J^T J with each channel's rows divided by the square root of its residuals' structure
-    where that exceeds 1 (the rows after the channels, the priors', as they are).
-
-    The structure statistic is a batch-means estimate of the residuals' long-run variance over
-    their variance: residuals that follow a course of their own (a dynamic the model lacks)
-    carry fewer independent data than they have bins, and the parameters they inform are
-    uncertain by that factor more (the batch-means correction of the variance of a mean under
-    autocorrelation).  White residuals read about 1 and keep their weight; the Laplace
-    evidence and the adequacy checks use the plain J^T J and chi^2."""
-    w = np.ones(Jm.shape[0])
-    at = 0
-    for c in channels:
-        n = r[c].size
-        s = structure.get(c, math.nan)
-        if math.isfinite(s) and s > 1.0:
-            w[at : at + n] = 1.0 / math.sqrt(s)
-        at += n
-    Jw = Jm * w[:, None]
-    return Jw.T @ Jw
 
 
 def _patterns(rm: ModuleType, v: Mapping[str, float], F: Any) -> dict[str, np.ndarray]:

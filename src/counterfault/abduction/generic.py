@@ -61,6 +61,7 @@ from counterfault.abduction.problem import (
     one_blas_thread,
     prior_support,
     residual_structure,
+    structure_weighted_information,
     truncated_draw,
 )
 from counterfault.scm.interventions import Fault, World
@@ -621,12 +622,19 @@ def fit(
     chi2 = float(np.sum(r_data**2))
     s2 = max(1.0, chi2 / max(n_data - len(x), 1))
     H = Jm.T @ Jm
+    # each channel's rows weighted by its residuals' structure, as in the reduced model
+    # (problem.structure_weighted_information): the MAP residuals, channel by channel
+    sizes = np.cumsum([0] + [int(use[c].sum()) for c in channels])
+    parts = {c: r_data[sizes[k] : sizes[k + 1]] for k, c in enumerate(channels)}
+    shape = {c: residual_structure(parts[c]) for c in channels}
+    Hw = structure_weighted_information(Jm, parts, channels, shape)
     # inverted in coordinates scaled to unit curvature: the quantities differ by many orders
     # of magnitude (a leak area in m^2 beside log-parameters), and a pseudo-inverse of the
     # raw matrix would cut a direction only the priors close (its variance set to 0, not
     # large)
     d = np.sqrt(np.maximum(np.diag(H), 1e-300))
-    cov = np.linalg.pinv(H / np.outer(d, d)) / np.outer(d, d) * s2
+    dw = np.sqrt(np.maximum(np.diag(Hw), 1e-300))
+    cov = np.linalg.pinv(Hw / np.outer(dw, dw)) / np.outer(dw, dw) * s2
     cov = 0.5 * (cov + cov.T)
     # a fault acts from the first step at or after its onset: the model sees the onset only
     # to within its step (the decoupled model's 50 ms), a uniform error of that width

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -580,6 +580,33 @@ def residual_structure(z: np.ndarray, window: int = STRUCTURE_WINDOW) -> float:
     # check's to judge, not a course in time (white residuals at RMS 2.3 read 5.3 otherwise)
     spread = float(np.var(z[: m * w]))
     return float(np.var(means) * w / spread) if spread > 0 else math.nan
+
+
+def structure_weighted_information(
+    Jm: np.ndarray,
+    r: Mapping[str, np.ndarray],
+    channels: Sequence[str],
+    structure: Mapping[str, float],
+) -> np.ndarray:
+    """J^T J with each channel's rows divided by the square root of its residuals' structure
+    where that exceeds 1 (the rows after the channels, the priors', as they are).
+
+    The structure statistic is a batch-means estimate of the residuals' long-run variance over
+    their variance: residuals that follow a course of their own (a dynamic the model lacks)
+    carry fewer independent data than they have bins, and the parameters they inform are
+    uncertain by that factor more (the batch-means correction of the variance of a mean under
+    autocorrelation).  White residuals read about 1 and keep their weight; the Laplace
+    evidence and the adequacy checks use the plain J^T J and chi^2."""
+    w = np.ones(Jm.shape[0])
+    at = 0
+    for c in channels:
+        n = r[c].size
+        s = structure.get(c, math.nan)
+        if math.isfinite(s) and s > 1.0:
+            w[at : at + n] = 1.0 / math.sqrt(s)
+        at += n
+    Jw = Jm * w[:, None]
+    return Jw.T @ Jw
 
 
 @contextlib.contextmanager
