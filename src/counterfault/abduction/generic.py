@@ -671,7 +671,7 @@ def fit(
     except Exception:  # a draw that diverges: the MAP alone, the band left open
         binned = model.run(worlds[:1], extra=report)
     fit_rms: dict[str, float] = {}
-    structure: dict[str, float] = {}
+    structure = shape  # the MAP world's residuals, as the covariance weighted them
     series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for c in channels:
         model_c = binned[f"{c}_meas"][0]
@@ -680,7 +680,6 @@ def fit(
             r = r * binned[f"{c}_scale"][0]
         r = r[use[c]]
         fit_rms[c] = float(np.sqrt(np.mean(r**2))) if r.size else math.nan
-        structure[c] = residual_structure(r)
         key = f"{c} (increment per bin)" if c in increments else c
         series[key] = (np.where(use[c], bins.mean[c], np.nan), model_c)
     hidden = {}
