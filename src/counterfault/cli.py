@@ -407,7 +407,6 @@ def explain(
 
             sc = candidate_scenario(sc, candidates)
         elif candidates is not None:
-            from counterfault.diagnosis.calibration_cache import default_folder
             from counterfault.diagnosis.mixed import explain_auto_cli
 
             result, mx = explain_auto_cli(
@@ -418,9 +417,7 @@ def explain(
                 out_dir,
                 as_json,
                 out,
-                calibration_cache=(
-                    None if no_calibration_cache else (calibration_cache or default_folder())
-                ),
+                calibration_cache=_calibration_folder(calibration_cache, no_calibration_cache),
             )
             if as_json:
                 print(_dumps(result))
@@ -442,6 +439,14 @@ def explain(
     if as_json:
         print(_dumps(result))
     _write_reports(pending or [])
+
+
+def _calibration_folder(folder: Path | None, none: bool) -> Path | None:
+    """Where a diagnosis keeps its detection threshold: ``folder``, the default one beside the
+    kernel cache, or nowhere (``--no-calibration-cache``)."""
+    from counterfault.diagnosis.calibration_cache import default_folder
+
+    return None if none else (folder or default_folder())
 
 
 def _read_log(sc, log: Path, columns: Path | None):
@@ -843,12 +848,11 @@ def diagnose(
     faults (a posterior over fault sets up to --max-faults), and what the sensors cannot tell
     apart.  The scenario gives the protocol; its faults are ignored (every fault of the plant
     is a candidate)."""
-    from counterfault.diagnosis.calibration_cache import default_folder
     from counterfault.diagnosis.diagnose import diagnose as _diagnose
 
     _check_out(out_dir)
     _check_out(calibration_cache, "--calibration-cache")
-    cal_dir = None if no_calibration_cache else (calibration_cache or default_folder())
+    cal_dir = _calibration_folder(calibration_cache, no_calibration_cache)
     with _user_errors():
         sc = _load(scenario)
         case = sc.case()
