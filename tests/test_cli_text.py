@@ -140,9 +140,14 @@ def test_summary_json_gives_each_trajectory_column_in_the_plants_own_unit(tmp_pa
     assert "K" not in units.values()
 
 
-def test_every_commands_help_shows_its_options_in_full_at_80_columns():
+def test_every_commands_help_shows_its_options_in_full_at_80_columns(monkeypatch):
     # rich cuts a cell that does not fit its column with an ellipsis: an option name cut so
-    # ("--no-allow-unstab…", "--no-calibration-ca…") is one a user cannot type from the help
+    # ("--no-allow-unstab…", "--no-calibration-ca…") is one a user cannot type from the help.
+    # Typer reads TERMINAL_WIDTH once, when its help module is first imported (a test before
+    # this one may have set 200): the width is left to COLUMNS here
+    import typer.rich_utils
+
+    monkeypatch.setattr(typer.rich_utils, "MAX_WIDTH", None)
     names = sorted(typer.main.get_command(app).commands)
     assert {"explain", "simulate", "diagnose"} <= set(names)
     for name in names:
