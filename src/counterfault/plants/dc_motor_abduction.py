@@ -225,8 +225,7 @@ def gate_pattern(v: Mapping[str, float], F: Features) -> np.ndarray | None:
     each), so the calibration measures it and the fit subtracts it."""
     if F.gdu is None:
         return None
-    hid = hidden(v, F)
-    R = v["R0"] * (1.0 + v["chi_w"] * v["alpha_cu"] * (hid["T_w"] - F.T_ref))
+    R = resistance(v, F)
     out = F.gdu - R * F.gdi - v["k"] * F.gdw
     return np.where(F.use_g, out, np.nan)
 
@@ -582,10 +581,17 @@ def hidden(v: Mapping[str, float], F: Features) -> dict[str, np.ndarray]:
     return {"T_w": Twm, "T_h": Thm}
 
 
+def resistance(v: Mapping[str, float], F: Features) -> np.ndarray:
+    """The terminal resistance per bin [ohm]: R0 (1 + chi_w alpha (T_w - T_ref)), the
+    winding's share chi_w of R0 at the bin's mean T_w, the rest at T_ref."""
+    T_w = hidden(v, F)["T_w"]
+    return v["R0"] * (1.0 + v["chi_w"] * v["alpha_cu"] * (T_w - F.T_ref))
+
+
 def predict(v: Mapping[str, float], F: Features) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """(measured, model) bin means of each residual channel under the values ``v``."""
     hid = hidden(v, F)
-    R = v["R0"] * (1.0 + v["chi_w"] * v["alpha_cu"] * (hid["T_w"] - F.T_ref))
+    R = resistance(v, F)
     u_model = R * F.ie + v["k"] * F.we + v.get("FEF2", 0.0) + v.get("FEF3", 0.0) * F.gc
     torque = F.ML + v["tau_C"] * F.f1 + v["tau_S"] * F.f2 + v["k_r"] * F.w
     torque = torque + v["J"] * F.dws + F.J0 * (F.dw - F.dws)
