@@ -29,6 +29,7 @@ import importlib.util
 import os
 import sys
 import textwrap
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -199,6 +200,20 @@ def kernel(spec: KernelSpec) -> ModuleType:
     key = _structure_key(spec)
     if key in _BY_STRUCTURE:
         return _BY_STRUCTURE[key]
+    # one generation at a time: the batches of a split coalition table ask from threads, and
+    # CPython 3.11's ast.parse is not safe across threads (its AST state's recursion counter
+    # is shared: "SystemError: AST constructor recursion depth mismatch", cpython gh-106905,
+    # met once in the default suite)
+    with _GENERATING:
+        if key in _BY_STRUCTURE:
+            return _BY_STRUCTURE[key]
+        return _load(spec, key)
+
+
+_GENERATING = threading.Lock()
+
+
+def _load(spec: KernelSpec, key: tuple) -> ModuleType:
     src = generate_source(spec)
     digest = hashlib.sha256(src.encode()).hexdigest()[:16]
     if digest not in _LOADED:
