@@ -129,6 +129,73 @@ def test_the_hidden_winding_temperature_is_recovered_and_its_band_covers_it(esti
     assert np.all(est[0] <= est[1]) and np.all(est[1] <= est[2])
 
 
+def _thermal_inputs(n=240):
+    # bins of 1 s: a current step at a third of the run, a speed step at two thirds
+    i2 = np.where(np.arange(n) < n // 3, 1.0, 25.0)
+    w2 = np.where(np.arange(n) < 2 * n // 3, 400.0**2, 200.0**2)
+    return i2, w2, np.full(n, 298.15)
+
+
+def test_the_three_node_network_nests_the_two_node_one():
+    # a middle node too light for MAX_SUB sub-steps is massless: the two-node network with
+    # R_wh between winding and housing, the same steps in another order (rounding apart)
+    from counterfault.plants import dc_motor_abduction as rm
+
+    i2, w2, Ta = _thermal_inputs()
+    par = (0.3, 0.0039, 298.15, 1.93, 4.65, 22.2, 240.0, 0.2, 2e-6)
+    Tw2, Th2 = rm._thermal_kernel()(*par, i2, w2, Ta, 298.15, 298.15, 1.0, 4)
+    Tw3, Th3 = rm._thermal3_kernel()(*par, 1e-9, i2, w2, Ta, 298.15, 298.15, 1.0)
+    assert np.max(np.abs(Tw3 - Tw2)) < 1e-10 and np.max(np.abs(Th3 - Th2)) < 1e-10
+
+
+def test_the_three_node_network_agrees_with_an_independent_solver():
+    # scipy's DOP853 at rtol 1e-10 on the same ODE with the bins' inputs held, the bin means
+    # as the integral of T over the bin: the kernel's RK4 (h = B/sub) is far more accurate
+    # than its bin mean (the trapezoid over its sub-steps, error h^2/12 T'' per bin: T'' up to
+    # ~0.05 K/s^2 after the current step, h 0.25 s here: ~3e-4 K); measured 7e-5 K on T_w,
+    # 5e-4 K asked
+    from scipy.integrate import solve_ivp
+
+    from counterfault.plants import dc_motor_abduction as rm
+
+    i2, w2, Ta = _thermal_inputs()
+    R0, al, Tref, Rwh, Rha, Cw, Ch = 0.3, 0.0039, 298.15, 1.93, 4.65, 22.2, 240.0
+    eh, kv, sm = 0.2, 2e-6, 0.5
+    Tw3, Th3 = rm._thermal3_kernel()(
+        R0, al, Tref, Rwh, Rha, Cw, Ch, eh, kv, sm, i2, w2, Ta, 298.15, 298.15, 1.0
+    )
+    g = 2.0 / Rwh
+
+    def rhs(t, y, k):
+        Tw, Tm, Th = y[:3]
+        dw = (i2[k] * R0 * (1 + al * (Tw - Tref)) - (Tw - Tm) * g) / Cw
+        dm = ((Tw - Tm) - (Tm - Th)) * g / (sm * Cw)
+        dh = (eh * kv * w2[k] + (Tm - Th) * g - (Th - Ta[k]) / Rha) / Ch
+        return [dw, dm, dh, Tw, Th]
+
+    y = np.array([298.15, 298.15, 298.15, 0.0, 0.0])
+    ref_w, ref_h = [], []
+    for k in range(i2.size):
+        sol = solve_ivp(rhs, (0.0, 1.0), y, method="DOP853", rtol=1e-10, atol=1e-10, args=(k,))
+        y = sol.y[:, -1].copy()
+        ref_w.append(y[3])
+        ref_h.append(y[4])
+        y[3:] = 0.0
+    assert np.max(np.abs(Tw3 - np.array(ref_w))) < 5e-4
+    assert np.max(np.abs(Th3 - np.array(ref_h))) < 5e-4
+    assert np.ptp(Tw3) > 10.0  # the winding heats: the comparison is not of constants
+
+
+def test_an_in_model_log_keeps_the_two_node_bands(case, logged, estimate):
+    # the model-form alternative (a third thermal node) is fitted and loses on a log of the
+    # plant's own model: its probability small, the band (the test above) still covering
+    mf = estimate.model_forms["three_node"]
+    assert mf["probability"] < 0.1 and mf["log_bayes_factor"] < -2.0
+    assert 0.0 < mf["parameters"]["s_m"][0] < 0.5
+    assert estimate.to_dict()["model_forms"]["three_node"]["probability"] == mf["probability"]
+    assert abduce(case, logged[1], model_forms=False).model_forms == {}
+
+
 def _bin_means(t, x, n, B):
     k = np.floor(t / B).astype(int)
     m = k < n

@@ -88,6 +88,9 @@ def _check_fmf1(case, d, n_hypotheses):
     assert top.faults == ("FMF1",) and top.posterior > 0.9 and top.adequate
     size, sd = top.sizes["FMF1"]
     assert abs(size - 30.0 * case.nominal["k_r"]) <= 3.0 * sd
+    e = d.estimates["FMF1"]  # fitted again with the model forms: the same values, bit for bit
+    assert (e.faults["FMF1"].magnitude, e.faults["FMF1"].sd) == (size, sd)
+    assert e.model_forms["three_node"]["probability"] < 0.5
     assert d.marginals["FMF1"] > 0.9 and d.credible_set[0] == ("FMF1",)
     assert len(d.hypotheses) == n_hypotheses
     assert abs(sum(h.posterior for h in d.hypotheses) - 1.0) < 1e-9
@@ -118,6 +121,8 @@ def test_a_single_fault_is_detected_and_isolated(case, cal, fmf1):
     assert set(j["isolability"]) >= {"classes", "matrix", "notes"}
     assert j["map"] == ["FMF1"]
     assert "FMF1" in repr(d) and "<b>" in d._repr_html_()
+    # only the reported hypothesis has its model forms weighed (one more fit each)
+    assert d.estimates["healthy"].model_forms == {}
     with pytest.raises(ValueError, match="posteriors must sum to 1"):
         replace(d, hypotheses=d.hypotheses * 2)
 

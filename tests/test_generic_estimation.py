@@ -476,7 +476,7 @@ def test_a_motor_with_a_third_thermal_node_is_not_explained(motor_log):
         stiff_probes=probes,
     )
     world = replace(case.factual, parameters={**dict(case.factual.parameters), **extra})
-    _, log = truth_run(case, 1000.0, P3, world, {**dict(case.nominal), **extra})
+    res, log = truth_run(case, 1000.0, P3, world, {**dict(case.nominal), **extra})
     for method in ("reduced", "generic"):
         est = abduce(case, log, method=method)
         assert max(est.fit.values()) < 1.5, est.fit  # the RMS alone would accept it
@@ -485,6 +485,30 @@ def test_a_motor_with_a_third_thermal_node_is_not_explained(motor_log):
         d = est.to_dict()
         assert d["structure"]["T_h"] == est.structure["T_h"] and not d["adequate"]
         json.dumps(d, allow_nan=False)  # strict JSON
+    # the reduced model's model-form alternative (its own three-node ladder: the middle node's
+    # share of C_w fitted, R_wh split evenly, as here) takes the evidence, says it would fit,
+    # and the mixed T_w band moves onto the truth
+    est = abduce(case, log, method="reduced")
+    mf = est.model_forms["three_node"]
+    assert mf["probability"] > 0.99 and mf["adequate"], mf
+    assert mf["parameters"]["s_m"][0] == pytest.approx(10.0 / case.nominal["C_w"], rel=0.3)
+    assert any("the reduced model would fit this log" in n for n in est.notes)
+    n = len(est.hidden_t)
+    k = np.floor(res.time + 1e-9).astype(np.int64)
+    ok = k < n
+    tw = res.channel("T_w", 0)
+    truth = (np.bincount(k[ok], tw[ok], minlength=n) / np.bincount(k[ok], minlength=n))[2:]
+    band = est.hidden["T_w"][:, 2:]
+    plain = abduce(case, log, method="reduced", model_forms=False)
+    assert plain.model_forms == {}
+    b0 = plain.hidden["T_w"][:, 2:]
+    # measured: the two-node band covered 5 % of the bins, its MAP up to 1.06 K off (of an
+    # 80 K rise); mixed: 77 % and 0.15 K, as good as the in-model 1200 s log's band
+    # (benchmarks/abduction.py: 74 %; the reduced model's quasi-static approximations)
+    assert np.mean((b0[0] <= truth) & (truth <= b0[2])) < 0.2
+    assert np.max(np.abs(b0[1] - truth)) > 0.8
+    assert np.mean((band[0] <= truth) & (truth <= band[2])) >= 0.7
+    assert np.max(np.abs(band[1] - truth)) < 0.25
 
 
 @pytest.mark.parametrize(

@@ -112,6 +112,7 @@ def abduce_problem(
     feature_cache: dict | None = None,
     warm_start: Estimate | None = None,
     protocol_offsets: Mapping[str, Any] | None = None,
+    model_forms: bool = True,
 ) -> Estimate:
     """Estimate the factual plant from ``log`` (see :class:`Problem` for the arguments).
 
@@ -132,7 +133,9 @@ def abduce_problem(
     evaluations, the closed-form start values where that does not converge (the hypotheses
     of one log share most of their optimum: a healthy-like fit from the closed form spends
     about 170 evaluations in the tau_C / k_r / eta_h valley, from the healthy fit 4-11 on
-    the overheating log).
+    the overheating log).  ``model_forms``: where the hidden states' bands are drawn, also
+    fit the reduced model's model-form alternatives (:func:`_fit_reduced`; the motor: a third
+    thermal node) and mix the bands by their evidence.
     """
     if method not in METHODS:
         raise AbductionError(f"method must be one of {list(METHODS)}, got {method!r}")
@@ -155,6 +158,7 @@ def abduce_problem(
         tuple(fit_onsets),
         structure_limit,
         dict(protocol_offsets or {}),
+        bool(model_forms),
     )
     rm = reduced_model(plant)
     if method == "reduced" and rm is None:
@@ -186,7 +190,93 @@ def abduce_problem(
 def _fit_reduced(
     problem: Problem, rm: ModuleType, cache: dict | None = None, warm: Estimate | None = None
 ) -> Estimate:
-    """Fit the plant's reduced model to the log (see the module docstring)."""
+    """Fit the plant's reduced model to the log (see the module docstring).
+
+    Where the hidden states' bands are drawn and the reduced model declares model-form
+    alternatives (``MODEL_FORMS``: name -> ({extra quantity: (prior centre, relative
+    tolerance)}, description); the motor's: a third thermal node), each is fitted too, from
+    this fit's values, and the bands are those of the Bayesian model average at even prior
+    odds (Laplace evidences, the plain chi-square and J^T J): a hidden state the log sees only
+    through the model's form (the motor's T_w, through a two-node thermal network) is then no
+    surer than the forms the log cannot tell apart.  The parameters, faults, adequacy and fit
+    stay this model's; ``Estimate.model_forms`` says what each alternative gave."""
+    est, draws, logz = _reduced_fit(problem, rm, cache, warm)
+    forms = getattr(rm, "MODEL_FORMS", None) or {}
+    if not (forms and problem.model_forms and problem.band_samples > 0 and draws):
+        return est
+    fits = {"": (est, draws, logz)}
+    report: dict[str, dict[str, Any]] = {}
+    notes = list(est.notes)
+    for name, (_, description) in forms.items():
+        try:
+            fits[name] = _reduced_fit(problem, rm, cache, est, form=name)
+        except (AbductionError, ValueError, np.linalg.LinAlgError) as exc:
+            notes.append(f"model form {name} ({description}) could not be fitted: {exc}")
+    lz = {k: v[2] for k, v in fits.items() if math.isfinite(v[2])}
+    if "" not in lz or len(lz) < 2:
+        return replace(est, notes=tuple(notes))
+    top = max(lz.values())
+    tot = sum(math.exp(z - top) for z in lz.values())
+    prob = {k: math.exp(z - top) / tot for k, z in lz.items()}
+    for name, (_, description) in forms.items():
+        if name not in lz:
+            continue
+        ev = fits[name][0]
+        extra = forms[name][0]
+        report[name] = {
+            "description": description,
+            "probability": prob[name],
+            "log_bayes_factor": float(lz[name] - lz[""]),
+            "parameters": {q: (ev.parameters[q].estimate, ev.parameters[q].sd) for q in extra},
+            "fit": dict(ev.fit),
+            "structure": dict(ev.structure),
+            "adequate": ev.adequate,
+        }
+        shown = ", ".join(f"{q} = {ev.parameters[q].estimate:.3g}" for q in extra)
+        if prob[name] >= 0.05:
+            notes.append(
+                f"the hidden states' bands mix this model with {description}, {shown}, which"
+                f" the log favours with probability {prob[name]:.2f} (log Bayes factor"
+                f" {lz[name] - lz['']:.3g}, even prior odds): the log does not fix the form"
+                " they are seen through; the parameters, faults and fit are this model's"
+            )
+        if not est.adequate and ev.adequate:
+            notes.append(
+                f"with {description}, {shown}, the reduced model would fit this log: a sign"
+                " of where the plant's model falls short"
+            )
+    best = max(prob, key=lambda k: prob[k])
+    hidden = {}
+    for k, arr in est.hidden.items():
+        stack, wts = [], []
+        for name, p in prob.items():
+            d = fits[name][1].get(k) or []
+            if d:
+                stack.append(np.vstack(d))
+                wts.append(np.full(len(d), p / len(d)))
+        with np.errstate(invalid="ignore", over="ignore"):
+            lo, hi = np.percentile(
+                np.vstack(stack),
+                [2.5, 97.5],
+                axis=0,
+                method="inverted_cdf",
+                weights=np.concatenate(wts),
+            )
+        mid = arr[1] if best == "" else fits[best][0].hidden[k][1]
+        hidden[k] = np.vstack([lo, mid, hi])
+    return replace(est, hidden=hidden, model_forms=report, notes=tuple(notes))
+
+
+def _reduced_fit(
+    problem: Problem,
+    rm: ModuleType,
+    cache: dict | None = None,
+    warm: Estimate | None = None,
+    form: str | None = None,
+) -> tuple[Estimate, dict[str, list[np.ndarray]], float]:
+    """One fit of the reduced model, or of its model form ``form``: the estimate, the hidden
+    states' posterior draws and the Laplace log evidence (up to terms common to all forms;
+    NaN where J^T J is not positive definite)."""
     plant, template, nominal = problem.plant, problem.template, problem.nominal
     profiles, sensors, log = problem.profiles, problem.sensors, problem.log
     duration, t0, tolerances = problem.duration, problem.t0, problem.tolerance_overrides
@@ -214,7 +304,11 @@ def _fit_reduced(
         if p not in plant.parameter_names:
             raise AbductionError(f"prior for unknown parameter {p!r}")
         tol[p] = float(v)
-    priors = {p: Prior(float(nominal[p]), t) for p, t in tol.items() if t > 0.0}
+    # a model form's extra quantities: fitted like parameters, about their prior centres
+    extra = rm.MODEL_FORMS[form][0] if form is not None else {}
+    fnom = {**nominal, **{q: float(c) for q, (c, _) in extra.items()}}
+    tol.update({q: float(t) for q, (_, t) in extra.items()})
+    priors = {p: Prior(float(fnom[p]), t) for p, t in tol.items() if t > 0.0}
     init = dict(template.initial or {})
     if not init:
         u0 = {n: float(prof(t0)) for n, prof in profiles.items()}
@@ -267,12 +361,14 @@ def _fit_reduced(
     # motor's J without acceleration in the log) keeps its nominal value: fitted, its
     # posterior draws would only spread the analyst's worlds over the prior
     held = set(rm.held_parameters(F, nominal, tol)) if hasattr(rm, "held_parameters") else set()
-    fitted = [p for p in rm.PARAMETERS if p in linked_params or (p in priors and p not in held)]
+    fitted = [
+        p for p in (*rm.PARAMETERS, *extra) if p in linked_params or (p in priors and p not in held)
+    ]
     additive = [fid for fid in rm.ADDITIVE_FAULTS if fid in cands]
     names = tuple(fitted + additive)
-    start = rm.start_values(F, nominal, fitted)
+    start = rm.start_values(F, fnom, fitted)
     x0 = np.array(
-        [math.log(start[n] / nominal[n]) for n in fitted]
+        [math.log(start[n] / fnom[n]) for n in fitted]
         + [max(cands[f].magnitude, 1e-3) for f in additive]
     )
     x_warm = None
@@ -283,7 +379,7 @@ def _fit_reduced(
             if pe is not None and pe.estimate > 0 and math.isfinite(pe.estimate):
                 ws[n] = pe.estimate
         x_warm = np.array(
-            [math.log(ws[n] / nominal[n]) for n in fitted]
+            [math.log(ws[n] / fnom[n]) for n in fitted]
             + [max(cands[f].magnitude, 1e-3) for f in additive]
         )
     # prior residuals in log space (sd of the uniform prior, relative)
@@ -293,10 +389,10 @@ def _fit_reduced(
     def values(x: np.ndarray) -> dict[str, float]:
         # effective values held within a factor e^6 of nominal, as resid holds them: a fit that
         # ran off along a direction the log does not determine (x unbounded) must not overflow
-        v = dict(nominal)
+        v = dict(fnom)
         for n, xi in zip(names, x, strict=True):
-            if n in nominal:
-                v[n] = float(nominal[n] * math.exp(min(max(float(xi), -6.0), 6.0)))
+            if n in fnom:
+                v[n] = float(fnom[n] * math.exp(min(max(float(xi), -6.0), 6.0)))
             else:
                 v[n] = float(xi)
         return v
@@ -401,12 +497,26 @@ def _fit_reduced(
         note = rm.single_speed_note(F)
         if note:
             notes.append(note)
-    return Estimate(
+    information = Jm.T @ Jm
+    prior_chi2 = float(np.sum((sol.x[prior_idx] / prior_sd) ** 2)) if prior_idx else 0.0
+    # Laplace: log p(log | form) = -chi2/2 - prior_chi2/2 - logdet(J^T J)/2 + k/2 log(2 pi)
+    # - sum over the prior-carrying coordinates of log(sqrt(2 pi) sd); the flat directions
+    # (faults, linked parameters) are common to every form and left out
+    sign, logdet = np.linalg.slogdet(information)
+    logz = (
+        -0.5 * (chi2 + prior_chi2)
+        - 0.5 * logdet
+        + 0.5 * len(names) * math.log(2.0 * math.pi)
+        - float(np.sum(np.log(math.sqrt(2.0 * math.pi) * prior_sd)))
+        if sign > 0 and chi2 < 1e20
+        else math.nan
+    )
+    est = Estimate(
         plant=plant,
         names=names,
         x=sol.x,
         cov=cov,
-        nominal=dict(nominal),
+        nominal=fnom,
         priors=priors,
         parameters=parameters,
         faults=faults,
@@ -424,11 +534,12 @@ def _fit_reduced(
         bin_width=bin_width,
         _links=links,
         chi2=chi2,
-        prior_chi2=float(np.sum((sol.x[prior_idx] / prior_sd) ** 2)) if prior_idx else 0.0,
+        prior_chi2=prior_chi2,
         n_data=int(n_data),
-        information=Jm.T @ Jm,
+        information=information,
         patterns=_patterns(rm, v, F),
     )
+    return est, draws, logz
 
 
 def _patterns(rm: ModuleType, v: Mapping[str, float], F: Any) -> dict[str, np.ndarray]:

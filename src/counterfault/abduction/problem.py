@@ -149,6 +149,11 @@ class Estimate:
     #: about 1 for white residuals), and the largest accepted
     structure: Mapping[str, float] = field(default_factory=dict)
     structure_limit: float = STRUCTURE_LIMIT
+    #: the model-form alternatives weighed for the hidden states' bands (the reduced model's
+    #: MODEL_FORMS): name -> {"description", "probability" (posterior, even prior odds),
+    #: "log_bayes_factor" (against this model), "parameters" {name: (estimate, sd)}, "fit",
+    #: "structure"}; empty where none was fitted
+    model_forms: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
     @property
     def adequate(self) -> bool:
@@ -382,7 +387,8 @@ class Estimate:
         -------
         dict
             ``parameters``, ``faults``, ``fit``, ``adequate``, ``adequacy_limit``,
-            ``bin_width_s``, ``notes``, ``fit_seconds``, ``nfev``.
+            ``bin_width_s``, ``notes``, ``fit_seconds``, ``nfev``, and ``model_forms``
+            where alternatives were weighed for the hidden states' bands.
 
         Examples
         --------
@@ -403,7 +409,11 @@ class Estimate:
             "fit_seconds": self.seconds,
             "nfev": self.nfev,
             "method": self.method,
-        }
+        } | (
+            {"model_forms": {k: dict(v) for k, v in self.model_forms.items()}}
+            if self.model_forms
+            else {}
+        )
 
     def to_frame(self) -> Any:
         """The estimated parameters and candidate faults, one row each.
@@ -714,6 +724,9 @@ class Problem:
     #: (measured on the calibration's simulated healthy logs; the motor: the sector-gate
     #: contrast, ``{"gate": per bin, "gate_var": its variance}``); empty: those channels unused
     protocol_offsets: Mapping[str, Any] = field(default_factory=dict)
+    #: fit the reduced model's model-form alternatives (its ``MODEL_FORMS``) beside it and mix
+    #: the hidden states' bands by their evidence (only where bands are drawn)
+    model_forms: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fit_onsets", tuple(self.fit_onsets))

@@ -567,6 +567,8 @@ class _Ctx:
             # estimator's are simulated worlds
             band_samples=64 if self.method in ("auto", "reduced") else 16,
             protocol_offsets={},
+            # the model forms are weighed for the reported hypothesis only (diagnose)
+            model_forms=False,
         )
         self.profiles = case.exogenous.profiles(plant)
         self.healthy = replace(case.factual, faults=(), name="healthy")
@@ -575,6 +577,9 @@ class _Ctx:
         self.done = 0
         self.total = 1
         self.warned: set[tuple[str, ...]] = set()
+        #: the warm start each hypothesis' fit had (fit_all), so that it can be fitted again
+        #: to the same values
+        self.warm_of: dict[tuple[str, ...], Any] = {}
         if healthy_log is not None:
             ref = self.fit((), healthy_log)
             if not ref.adequate:
@@ -600,7 +605,12 @@ class _Ctx:
         return replace(self.healthy, faults=faults)
 
     def fit(
-        self, H: tuple[str, ...], lg: Any, cache: dict | None = None, warm: Any = None
+        self,
+        H: tuple[str, ...],
+        lg: Any,
+        cache: dict | None = None,
+        warm: Any = None,
+        **kw: Any,
     ) -> Estimate:
         import warnings
 
@@ -608,13 +618,18 @@ class _Ctx:
         # its numerical warnings are expected, recorded and said in the notes, not raised
         with warnings.catch_warnings(record=True) as caught, np.errstate(all="ignore"):
             warnings.simplefilter("always", RuntimeWarning)
-            est = self._fit(H, lg, cache, warm)
+            est = self._fit(H, lg, cache, warm, **kw)
         if any(issubclass(w.category, RuntimeWarning) for w in caught):
             self.warned.add(H)
         return est
 
     def _fit(
-        self, H: tuple[str, ...], lg: Any, cache: dict | None = None, warm: Any = None
+        self,
+        H: tuple[str, ...],
+        lg: Any,
+        cache: dict | None = None,
+        warm: Any = None,
+        **kw: Any,
     ) -> Estimate:
         from counterfault.abduction.estimate import abduce_problem
 
@@ -630,7 +645,7 @@ class _Ctx:
             fit_onsets=H if self.fit_onsets else (),
             feature_cache=cache,
             warm_start=warm,
-            **self.common,
+            **(self.common | kw),
         )
 
     def fit_all(
@@ -642,6 +657,7 @@ class _Ctx:
         for H in order:
             try:
                 # the healthy fit's parameters start every other hypothesis' reduced fit
+                self.warm_of[H] = out.get(())
                 out[H] = self.fit(H, lg, cache, out.get(()))
             except AbductionError as exc:
                 if not H:
@@ -663,6 +679,7 @@ class _Ctx:
                     again = None
                 if again is not None and _total_chi2(again) < _total_chi2(h):
                     out[()] = again
+                    self.warm_of[()] = best
         return {H: out[H] for H in sets if H in out}
 
     def prior_tolerances(self) -> dict[str, float]:
@@ -961,7 +978,8 @@ def diagnose(
 
     failed: dict[tuple[str, ...], str] = {}
     ctx.warned = set()  # the calibration's fits are not this log's
-    results = ctx.fit_all(log, sets, failed)
+    features: dict = {}  # the log's bin features, for all its fits
+    results = ctx.fit_all(log, sets, failed, features)
     lim_rms, lim_shape = calibration.adequacy_limits(adequacy_limit, STRUCTURE_LIMIT)
     if (lim_rms, lim_shape) != (adequacy_limit, STRUCTURE_LIMIT):
         results = {
@@ -1069,6 +1087,30 @@ def diagnose(
             + ") The log may come from a fault outside the plant's model, a corrupted channel,"
             " another test protocol, or more faults than max_faults."
         )
+    # the reported hypothesis fitted again as before (the same start: the same values), now
+    # with the reduced model's model forms weighed for its hidden states' bands
+    from counterfault.abduction.estimate import reduced_model
+
+    rm = reduced_model(plant)
+    if results[best].method == "reduced" and getattr(rm, "MODEL_FORMS", None):
+        try:
+            again = ctx.fit(
+                best,
+                log,
+                features,
+                ctx.warm_of.get(best),
+                model_forms=True,
+                adequacy_limit=results[best].adequacy_limit,
+                structure_limit=results[best].structure_limit,
+            )
+        except AbductionError:
+            again = None
+        if again is not None:
+            seen = set(results[best].notes)
+            notes.extend(
+                f"{'+'.join(best) or 'healthy'}: {nt}" for nt in again.notes if nt not in seen
+            )
+            results[best] = again
     warned = ["+".join(H) or "healthy" for H in results if H in ctx.warned]
     if warned:
         notes.append(

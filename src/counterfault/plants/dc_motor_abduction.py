@@ -92,6 +92,26 @@ UNCERTAIN = (
 #: the prior's width matters little; above 1 it stands for heat the copper model misses.
 TOLERANCES = {"chi_w": 0.15}
 
+#: model-form alternatives the estimator fits beside this model when it reports the hidden
+#: temperatures (counterfault.abduction.estimate, Bayesian model averaging at even prior
+#: odds): name -> ({extra quantity: (prior centre, relative tolerance)}, what it stands for).
+#: The housing temperature and the resistance see the winding through a two-node network;
+#: a real winding has insulation, slot liners and iron between the copper and the housing.
+#: On logs from a motor with a third node (benchmarks/diagnose.py's third_node kind: half of
+#: C_w again between two halves of R_wh) the two-node fit was accepted on 5 of 10 300 s logs
+#: with T_w up to 10 % of the rise off and bands that covered 3-42 % of the bins; the
+#: three-node fit took the evidence on all 8 such logs tried (log Bayes factors 6-85) and
+#: covered 100 % of the bins, also with the split misplaced (0.3 / 0.75 of R_wh: 89-100 %),
+#: while on in-model logs its factor was -3 to -15 (the bands unchanged).  s_m's prior: log-
+#: normal about 0.5, 2 sd reaching 0.17-1.5; below 2 B/MAX_SUB the node is massless.
+MODEL_FORMS = {
+    "three_node": (
+        {"s_m": (0.5, 0.95)},
+        "a third thermal node between winding and housing (capacity s_m C_w, R_wh split"
+        " evenly on its two sides)",
+    )
+}
+
 
 def tolerances() -> dict[str, float]:
     """Relative half-width of each uncertain parameter's healthy-value prior (uniform)."""
@@ -550,27 +570,116 @@ def _thermal_kernel():
     return thermal
 
 
+#: the most RK4 sub-steps per bin the three-node network takes; a middle node lighter than
+#: that resolves (time constant under 2 B / MAX_SUB) is taken as massless (quasi-static)
+MAX_SUB = 64
+
+
+def _thermal3_kernel():
+    import numba
+
+    @numba.njit(cache=True)
+    def thermal3(R0, al, Tref, Rwh, Rha, Cw, Ch, eh, kv, sm, i2, w2, Ta, Tw0, Th0, B):
+        # the three-node ladder (MODEL_FORMS["three_node"]): winding, a middle node of
+        # capacity sm C_w, housing; R_wh split evenly on either side of the middle node
+        n = i2.shape[0]
+        Twm = np.empty(n)
+        Thm = np.empty(n)
+        g = 2.0 / Rwh  # each half of R_wh
+        gha = 1.0 / Rha
+        cw = 1.0 / Cw
+        ch = 1.0 / Ch
+        Cm = sm * Cw
+        tau = Cm / (2.0 * g)
+        sub = max(4, int(math.ceil(2.0 * B / tau))) if tau > 0.0 else MAX_SUB + 1
+        massless = sub > MAX_SUB
+        if massless:
+            sub = 4
+        cm = 0.0 if massless else 1.0 / Cm
+        h = B / sub
+        hh = 0.5 * h
+        h6 = h / 6.0
+        s2 = 0.5 / sub
+        Tw = Tw0
+        Th = Th0
+        Tm = 0.5 * (Tw0 + Th0)
+        for k in range(n):
+            sw = 0.0
+            sh = 0.0
+            a = i2[k] * R0
+            aa = a * al
+            a0 = a - aa * Tref
+            q = eh * kv * w2[k]
+            ta = Ta[k]
+            for _ in range(sub):
+                if massless:
+                    Tm = 0.5 * (Tw + Th)
+                a1 = (a0 + aa * Tw - (Tw - Tm) * g) * cw
+                m1 = ((Tw - Tm) - (Tm - Th)) * g * cm
+                b1 = (q + (Tm - Th) * g - (Th - ta) * gha) * ch
+                w_ = Tw + hh * a1
+                h_ = Th + hh * b1
+                m_ = 0.5 * (w_ + h_) if massless else Tm + hh * m1
+                a2 = (a0 + aa * w_ - (w_ - m_) * g) * cw
+                m2 = ((w_ - m_) - (m_ - h_)) * g * cm
+                b2 = (q + (m_ - h_) * g - (h_ - ta) * gha) * ch
+                w_ = Tw + hh * a2
+                h_ = Th + hh * b2
+                m_ = 0.5 * (w_ + h_) if massless else Tm + hh * m2
+                a3 = (a0 + aa * w_ - (w_ - m_) * g) * cw
+                m3 = ((w_ - m_) - (m_ - h_)) * g * cm
+                b3 = (q + (m_ - h_) * g - (h_ - ta) * gha) * ch
+                w_ = Tw + h * a3
+                h_ = Th + h * b3
+                m_ = 0.5 * (w_ + h_) if massless else Tm + h * m3
+                a4 = (a0 + aa * w_ - (w_ - m_) * g) * cw
+                m4 = ((w_ - m_) - (m_ - h_)) * g * cm
+                b4 = (q + (m_ - h_) * g - (h_ - ta) * gha) * ch
+                Twn = Tw + h6 * (a1 + 2 * a2 + 2 * a3 + a4)
+                Thn = Th + h6 * (b1 + 2 * b2 + 2 * b3 + b4)
+                Tm = Tm + h6 * (m1 + 2 * m2 + 2 * m3 + m4)
+                sw += (Tw + Twn) * s2
+                sh += (Th + Thn) * s2
+                Tw = Twn
+                Th = Thn
+            Twm[k] = sw
+            Thm[k] = sh
+        return Twm, Thm
+
+    return thermal3
+
+
 _THERMAL = None
+_THERMAL3 = None
 #: the last thermal runs: (id(features), its parameters) -> (features, T_w, T_h)
 _HIDDEN_MEMO: dict[tuple, tuple] = {}
 
 
 def hidden(v: Mapping[str, float], F: Features) -> dict[str, np.ndarray]:
-    """Bin means of the hidden temperatures T_w and T_h [K] under the values ``v``."""
-    global _THERMAL
-    if _THERMAL is None:
-        _THERMAL = _thermal_kernel()
+    """Bin means of the hidden temperatures T_w and T_h [K] under the values ``v`` (with
+    ``s_m`` among them: the three-node form of MODEL_FORMS)."""
+    global _THERMAL, _THERMAL3
     # the winding's own resistance chi_w R0 (1 + alpha (T_w - T_ref)) heats it
     R0w = v["R0"] * v["chi_w"]
     par = (R0w, v["alpha_cu"], v["R_wh"], v["R_ha"], v["C_w"], v["C_h"], v["eta_h"], v["k_r"])
-    key = (id(F), *par)
+    sm = v.get("s_m")  # the three-node form's middle capacity share (MODEL_FORMS)
+    key = (id(F), *par, sm)
     hit = _HIDDEN_MEMO.get(key)
     if hit is not None and hit[0] is F:
         return {"T_w": hit[1], "T_h": hit[2]}
     R0, al, Rwh, Rha, Cw, Ch, eh, kv = par
-    Twm, Thm = _THERMAL(
-        R0, al, F.T_ref, Rwh, Rha, Cw, Ch, eh, kv, F.i2, F.w2, F.Ta, F.Tw0, F.Th0, F.B, 4
-    )
+    if sm is None:
+        if _THERMAL is None:
+            _THERMAL = _thermal_kernel()
+        Twm, Thm = _THERMAL(
+            R0, al, F.T_ref, Rwh, Rha, Cw, Ch, eh, kv, F.i2, F.w2, F.Ta, F.Tw0, F.Th0, F.B, 4
+        )
+    else:
+        if _THERMAL3 is None:
+            _THERMAL3 = _thermal3_kernel()
+        Twm, Thm = _THERMAL3(
+            R0, al, F.T_ref, Rwh, Rha, Cw, Ch, eh, kv, sm, F.i2, F.w2, F.Ta, F.Tw0, F.Th0, F.B
+        )
     Twm.setflags(write=False)
     Thm.setflags(write=False)
     # a finite-difference Jacobian moves one fitted quantity at a time: those the thermal
