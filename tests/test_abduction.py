@@ -129,6 +129,20 @@ def test_the_hidden_winding_temperature_is_recovered_and_its_band_covers_it(esti
     assert np.all(est[0] <= est[1]) and np.all(est[1] <= est[2])
 
 
+def test_the_smoothed_speed_at_the_bin_edges_is_that_of_the_full_moving_average():
+    # only the samples the interpolation reads are averaged: the same doubles as np.convolve
+    from counterfault.plants.dc_motor_abduction import _interp_smoothed
+
+    rng = np.random.default_rng(1)
+    for n, m in ((300_001, 200), (5000, 20), (1001, 7), (50, 1)):
+        t = np.arange(n) * 1e-3
+        w = 200.0 + 3.0 * rng.standard_normal(n) + np.sin(t)
+        x = np.arange(0.0, t[-1] + 1e-9, 1.0)
+        x = np.concatenate([x, [t[-1], t[-1] + 1.0, -1.0], x[:-1] + 0.37])
+        full = np.convolve(w, np.ones(m) / m, mode="same") if m > 1 else w
+        assert np.array_equal(_interp_smoothed(x, t, w, m), np.interp(x, t, full))
+
+
 def _thermal_inputs(n=240):
     # bins of 1 s: a current step at a third of the run, a speed step at two thirds
     i2 = np.where(np.arange(n) < n // 3, 1.0, 25.0)

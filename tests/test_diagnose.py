@@ -266,6 +266,30 @@ def test_bad_arguments_are_refused_naming_them(case, cal, fmf1):
         diagnose(case, log, calibration=other)
 
 
+def test_the_calibration_fits_give_the_same_threshold_on_one_thread_and_on_two(
+    case, cal, monkeypatch
+):
+    # the calibration fits its logs on threads of their own (each log's fits independent,
+    # the thermal memo per thread): the statistics, offsets and threshold must be the same
+    # doubles as one thread's
+    import counterfault.diagnosis.diagnose as dg
+
+    runs = {}
+    for threads in (1, 2):
+        monkeypatch.setattr(dg, "_fit_threads", lambda t=threads: t)
+        runs[threads] = calibrate(case, calibration_logs_n=3, rate=1000.0)
+    for c in (runs[1], runs[2]):
+        assert c.statistics == cal.statistics and c.threshold == cal.threshold
+        assert c.offsets.keys() == cal.offsets.keys()
+        for k in c.offsets:
+            assert np.array_equal(c.offsets[k], cal.offsets[k], equal_nan=True)
+        assert (c.chi2_scale, c.healthy_rms, c.healthy_structure) == (
+            cal.chi2_scale,
+            cal.healthy_rms,
+            cal.healthy_structure,
+        )
+
+
 def test_the_calibration_logs_are_the_same_on_one_thread_and_on_two(monkeypatch):
     # calibration_logs runs its batches on threads of their own (one engine thread each, a
     # whole number of vector widths): a world's bits do not depend on its batch or lane, so

@@ -41,6 +41,7 @@ from __future__ import annotations
 import itertools
 import math
 import os
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -67,6 +68,7 @@ CALIBRATION_BYTES = 1.5e9
 
 
 _F = TypeVar("_F", bound=Callable[..., Any])
+_T = TypeVar("_T")
 
 
 class DiagnosisError(ValueError):
@@ -575,6 +577,10 @@ class _Ctx:
         self.singles = [(f,) for f in self.cands]
         self.progress = progress
         self.done = 0
+        self._ticking = threading.Lock()
+        #: record each fit's numerical warnings (warnings.catch_warnings: process-wide, so
+        #: not from threads; the calibration ignores them around its threads instead)
+        self.capture_warnings = True
         self.total = 1
         self.warned: set[tuple[str, ...]] = set()
         #: the warm start each hypothesis' fit had (fit_all), so that it can be fitted again
@@ -594,9 +600,10 @@ class _Ctx:
             )
 
     def tick(self) -> None:
-        self.done += 1
-        if self.progress is not None:
-            self.progress(min(self.done, self.total), self.total)
+        with self._ticking:  # the calibration's fits tick from threads
+            self.done += 1
+            if self.progress is not None:
+                self.progress(min(self.done, self.total), self.total)
 
     def template(self, H: tuple[str, ...]) -> Any:
         o = self.case.options
@@ -614,6 +621,9 @@ class _Ctx:
     ) -> Estimate:
         import warnings
 
+        if not self.capture_warnings:  # the calibration's threads (_calibrate)
+            with np.errstate(all="ignore"):
+                return self._fit(H, lg, cache, warm, **kw)
         # a wrong hypothesis is often a degenerate fit (a ridge, a diverged trial world):
         # its numerical warnings are expected, recorded and said in the notes, not raised
         with warnings.catch_warnings(record=True) as caught, np.errstate(all="ignore"):
@@ -649,16 +659,26 @@ class _Ctx:
         )
 
     def fit_all(
-        self, lg: Any, sets: Sequence[tuple[str, ...]], failed: dict, cache: dict | None = None
+        self,
+        lg: Any,
+        sets: Sequence[tuple[str, ...]],
+        failed: dict,
+        cache: dict | None = None,
+        warm_of: dict | None = None,
+        **kw: Any,
     ) -> dict:
+        """Fit every hypothesis of ``sets`` to ``lg`` (the healthy one first; its values start
+        the others); ``warm_of`` records each one's warm start, ``kw`` go to every fit.
+        Thread-safe for distinct logs (the calibration's)."""
         out: dict[tuple[str, ...], Estimate] = {}
         cache = {} if cache is None else cache  # the log's bin features, for all its fits
+        warm_of = {} if warm_of is None else warm_of
         order = sorted(sets, key=len)  # the healthy fit first: it starts the others
         for H in order:
             try:
                 # the healthy fit's parameters start every other hypothesis' reduced fit
-                self.warm_of[H] = out.get(())
-                out[H] = self.fit(H, lg, cache, out.get(()))
+                warm_of[H] = out.get(())
+                out[H] = self.fit(H, lg, cache, out.get(()), **kw)
             except AbductionError as exc:
                 if not H:
                     raise
@@ -674,12 +694,12 @@ class _Ctx:
             best = min(singles, key=_total_chi2)
             if _total_chi2(h) - _total_chi2(best) > REFIT_GAP:
                 try:
-                    again = self.fit((), lg, cache, best)
+                    again = self.fit((), lg, cache, best, **kw)
                 except AbductionError:
                     again = None
                 if again is not None and _total_chi2(again) < _total_chi2(h):
                     out[()] = again
-                    self.warm_of[()] = best
+                    warm_of[()] = best
         return {H: out[H] for H in sets if H in out}
 
     def prior_tolerances(self) -> dict[str, float]:
@@ -718,22 +738,44 @@ def _calibrate(ctx: _Ctx, n: int, rate: float, false_alarm: float) -> Calibratio
     # the calibration reads the fits' chi-squares, never their hidden states' bands
     bands, ctx.common["band_samples"] = ctx.common["band_samples"], 0
     caches: list[dict] = [{} for _ in cal]  # each log's bin features, for both passes
+    import warnings
+
+    # the fits run on threads, where catch_warnings cannot record per fit: a calibration's
+    # numerical warnings are expected (as a wrong hypothesis'), and none is this log's
+    ctx.capture_warnings = False
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return _calibrate_logs(ctx, cal, caches, false_alarm)
+    finally:
+        ctx.capture_warnings = True
+        ctx.common["band_samples"] = bands
+
+
+def _calibrate_logs(
+    ctx: _Ctx, cal: list[Any], caches: list[dict], false_alarm: float
+) -> Calibration:
+    """The threshold from the calibration's healthy logs ``cal`` (each one's fits on a thread
+    of its own: see :func:`_on_threads`)."""
     offsets, loo = _protocol_offsets(ctx, cal, caches)
-    raw, s2s, rms, shape = [], [], [], []
-    for j, lg in enumerate(cal):
+
+    def judge(j: int) -> tuple[float, ...]:
         # each log judged with the offsets of the others (leave one out): its own noise is
         # not in the offset it is judged against, as it is not for a log to be diagnosed
-        ctx.common["protocol_offsets"] = loo[j] if loo else {}
-        fits = ctx.fit_all(lg, [(), *ctx.singles], {}, caches[j])
+        fits = ctx.fit_all(
+            cal[j], [(), *ctx.singles], {}, caches[j], protocol_offsets=loo[j] if loo else {}
+        )
         caches[j] = {}
-        raw.append(_glr(fits))
         h = fits[()]
-        s2s.append(h.chi2 / max(h.n_data, 1))
-        rms.append(max(h.fit.values(), default=0.0))
-        shape.append(max((v for v in h.structure.values() if math.isfinite(v)), default=0.0))
-    del cal
-    ctx.common["protocol_offsets"] = {}
-    ctx.common["band_samples"] = bands
+        return (
+            _glr(fits),
+            h.chi2 / max(h.n_data, 1),
+            max(h.fit.values(), default=0.0),
+            max((v for v in h.structure.values() if math.isfinite(v)), default=0.0),
+        )
+
+    raw, s2s, rms, shape = (list(c) for c in zip(*_on_threads(judge, len(cal)), strict=True))
+    cal.clear()  # the logs' memory, before the threshold's
     s2 = max(1.0, float(np.mean(s2s)))
     stats = [r / s2 for r in raw]
     thr, how = _threshold(stats, false_alarm, len(ctx.singles))
@@ -764,15 +806,17 @@ def _protocol_offsets(
     sector = set(getattr(rm, "SECTOR_FAULTS", ())) & set(ctx.cands) if rm is not None else set()
     if ctx.method not in ("auto", "reduced") or not sector or len(logs) < 3:
         return {}, []
-    pats = []
-    for lg, cache in zip(logs, caches, strict=True):
-        ctx.common["protocol_offsets"] = {"gate": None}  # sector features, no channel yet
-        try:
-            pats.append(np.asarray(ctx.fit((), lg, cache).patterns["gate"], dtype=float))
+
+    def pattern(j: int) -> np.ndarray | None:
+        try:  # sector features, no channel yet
+            e = ctx.fit((), logs[j], caches[j], protocol_offsets={"gate": None})
+            return np.asarray(e.patterns["gate"], dtype=float)
         except (AbductionError, KeyError):
-            return {}, []
-        finally:
-            ctx.common["protocol_offsets"] = {}
+            return None
+
+    pats = _on_threads(pattern, len(logs))
+    if any(p is None for p in pats):
+        return {}, []
     P = np.vstack(pats)
     n = P.shape[0]
 
@@ -788,6 +832,27 @@ def _protocol_offsets(
         }
 
     return summary(P), [summary(np.delete(P, j, axis=0)) for j in range(n)]
+
+
+def _fit_threads() -> int:
+    """Threads for the calibration's fits: as many as the engine may use."""
+    import numba
+
+    return max(1, min(numba.get_num_threads(), os.cpu_count() or 1))
+
+
+def _on_threads(fn: Callable[[int], _T], n: int) -> list[_T]:
+    """[fn(0), ..., fn(n - 1)] on :func:`_fit_threads` threads (the calibration's logs: their
+    fits are independent, and the bin features and the thermal runs release the interpreter
+    part of the time: 20 logs of 1200 s fitted in 8.8 s on two, 10.0 s on one, measured back
+    to back); the results in order, the same as one thread's (tested)."""
+    threads = min(_fit_threads(), n)
+    if threads <= 1:
+        return [fn(j) for j in range(n)]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(threads, "counterfault-calibration-fits") as pool:
+        return list(pool.map(fn, range(n)))
 
 
 def _one_blas_thread(fn: _F) -> _F:
@@ -979,7 +1044,7 @@ def diagnose(
     failed: dict[tuple[str, ...], str] = {}
     ctx.warned = set()  # the calibration's fits are not this log's
     features: dict = {}  # the log's bin features, for all its fits
-    results = ctx.fit_all(log, sets, failed, features)
+    results = ctx.fit_all(log, sets, failed, features, ctx.warm_of)
     lim_rms, lim_shape = calibration.adequacy_limits(adequacy_limit, STRUCTURE_LIMIT)
     if (lim_rms, lim_shape) != (adequacy_limit, STRUCTURE_LIMIT):
         results = {

@@ -26,6 +26,7 @@ least-squares, priors, covariance and posterior worlds live in counterfault.abdu
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -100,10 +101,11 @@ TOLERANCES = {"chi_w": 0.15}
 #: On logs from a motor with a third node (benchmarks/diagnose.py's third_node kind: half of
 #: C_w again between two halves of R_wh) the two-node fit was accepted on 5 of 10 300 s logs
 #: with T_w up to 10 % of the rise off and bands that covered 3-42 % of the bins; the
-#: three-node fit took the evidence on all 8 such logs tried (log Bayes factors 6-85) and
-#: covered 100 % of the bins, also with the split misplaced (0.3 / 0.75 of R_wh: 89-100 %),
-#: while on in-model logs its factor was -3 to -15 (the bands unchanged).  s_m's prior: log-
-#: normal about 0.5, 2 sd reaching 0.17-1.5; below 2 B/MAX_SUB the node is massless.
+#: three-node fit took the evidence on all 8 such logs tried (log Bayes factors 7.7-91) and
+#: the mixed bands covered 100 % of the bins (a prototype with the split misplaced, 0.3 or
+#: 0.75 of R_wh: 89-100 %), while on 8 in-model logs its factor was -2.5 to -15 (the bands
+#: 5-12 % wider).  s_m's prior: log-normal about 0.5, 2 sd reaching 0.17-1.5; a middle node
+#: whose time constant is under 2 B / MAX_SUB is massless.
 MODEL_FORMS = {
     "three_node": (
         {"s_m": (0.5, 0.95)},
@@ -262,7 +264,7 @@ def _held_index(t_src: np.ndarray, t: np.ndarray) -> np.ndarray | slice:
 def _bin_sums_kernel():
     import numba
 
-    @numba.njit(cache=True)
+    @numba.njit(cache=True, nogil=True)
     def bin_sums(t, x, t0, B, n):
         # what np.bincount(k, weights) computes, the same way: each bin's samples added in
         # the order they come, so the sums are the same doubles (~15x faster: one pass, no
@@ -497,8 +499,7 @@ def _shared_bins(log, profiles, params, t0: float, B: float, n: int) -> tuple:
     # nominal J. Fitted on the samples' differences J came out at 0.45 J0 +- 0.04 J0 on the
     # constant-speed overheating log (the 1 kHz samples of the current alias the ripple)
     m2 = max(1, int(round(0.2 * rate_w)))
-    wt = np.convolve(w, np.ones(m2) / m2, mode="same") if m2 > 1 else w
-    dws = np.diff(np.interp(edges, tw, wt)) / B
+    dws = np.diff(_interp_smoothed(edges, tw, w, m2)) / B
     mT, _, cT = _bin_mean(tT, Th, t0, B, n)
     tfine = t0 + B * (np.arange(n)[:, None] + (np.arange(20)[None, :] + 0.5) / 20)
     ML = np.asarray(profiles["M_L"](tfine.ravel())).reshape(n, 20).mean(1)
@@ -509,6 +510,26 @@ def _shared_bins(log, profiles, params, t0: float, B: float, n: int) -> tuple:
     return out
 
 
+def _interp_smoothed(x: np.ndarray, t: np.ndarray, w: np.ndarray, m: int) -> np.ndarray:
+    """``np.interp(x, t, np.convolve(w, np.ones(m) / m, mode="same"))``, the moving average
+    taken only at the samples the interpolation reads (two per point: a 200-sample average of
+    a 1200 s log at 1 kHz was 1 s of a first diagnosis for 2402 values).  Each is the dot
+    product np.convolve takes for it (numpy's correlate: the window's samples in order, the
+    same BLAS dot), so the values are the same doubles (tested)."""
+    if m <= 1:
+        return np.interp(x, t, w)
+    n = w.size
+    j = np.clip(np.searchsorted(t, x, side="right") - 1, 0, n - 1)
+    need = np.unique(np.concatenate([j, np.minimum(j + 1, n - 1)]))
+    v = np.ones(m) / m
+    c = (m - 1) // 2
+    ws = np.empty(need.size)
+    for q, i in enumerate(need):
+        lo, hi = max(0, i + c - m + 1), min(n, i + c + 1)
+        ws[q] = np.dot(w[lo:hi], v[: hi - lo])
+    return np.interp(x, t[need], ws)
+
+
 def wrap_pi(x: np.ndarray) -> np.ndarray:
     """Wrap angles to [-pi, pi) (vectorised; the kernel's scalar wrap is the reference)."""
     return (x + math.pi) % (2.0 * math.pi) - math.pi
@@ -517,7 +538,7 @@ def wrap_pi(x: np.ndarray) -> np.ndarray:
 def _thermal_kernel():
     import numba
 
-    @numba.njit(cache=True)
+    @numba.njit(cache=True, nogil=True)
     def thermal(R0, al, Tref, Rwh, Rha, Cw, Ch, eh, kv, i2, w2, Ta, Tw0, Th0, B, sub):
         # RK4 on the two-node network; the conductances and inverse capacities are taken once
         # (a product instead of a division in every stage: 2.2x faster, measured)
@@ -578,7 +599,7 @@ MAX_SUB = 64
 def _thermal3_kernel():
     import numba
 
-    @numba.njit(cache=True)
+    @numba.njit(cache=True, nogil=True)
     def thermal3(R0, al, Tref, Rwh, Rha, Cw, Ch, eh, kv, sm, i2, w2, Ta, Tw0, Th0, B):
         # the three-node ladder (MODEL_FORMS["three_node"]): winding, a middle node of
         # capacity sm C_w, housing; R_wh split evenly on either side of the middle node
@@ -652,7 +673,8 @@ def _thermal3_kernel():
 _THERMAL = None
 _THERMAL3 = None
 #: the last thermal runs: (id(features), its parameters) -> (features, T_w, T_h)
-_HIDDEN_MEMO: dict[tuple, tuple] = {}
+#: (one per thread: a diagnosis' calibration fits its logs on threads of their own)
+_MEMO = threading.local()
 
 
 def hidden(v: Mapping[str, float], F: Features) -> dict[str, np.ndarray]:
@@ -664,7 +686,10 @@ def hidden(v: Mapping[str, float], F: Features) -> dict[str, np.ndarray]:
     par = (R0w, v["alpha_cu"], v["R_wh"], v["R_ha"], v["C_w"], v["C_h"], v["eta_h"], v["k_r"])
     sm = v.get("s_m")  # the three-node form's middle capacity share (MODEL_FORMS)
     key = (id(F), *par, sm)
-    hit = _HIDDEN_MEMO.get(key)
+    memo = getattr(_MEMO, "hidden", None)
+    if memo is None:
+        memo = _MEMO.hidden = {}
+    hit = memo.get(key)
     if hit is not None and hit[0] is F:
         return {"T_w": hit[1], "T_h": hit[2]}
     R0, al, Rwh, Rha, Cw, Ch, eh, kv = par
@@ -684,9 +709,9 @@ def hidden(v: Mapping[str, float], F: Features) -> dict[str, np.ndarray]:
     Thm.setflags(write=False)
     # a finite-difference Jacobian moves one fitted quantity at a time: those the thermal
     # network does not read (k, tau_C, the brush drops) reuse the base point's temperatures
-    _HIDDEN_MEMO[key] = (F, Twm, Thm)
-    while len(_HIDDEN_MEMO) > 32:
-        _HIDDEN_MEMO.pop(next(iter(_HIDDEN_MEMO)))
+    memo[key] = (F, Twm, Thm)
+    while len(memo) > 32:
+        memo.pop(next(iter(memo)))
     return {"T_w": Twm, "T_h": Thm}
 
 
