@@ -17,9 +17,10 @@ demo: $(STAMP)
 	$(VENV)/bin/counterfault reproduce all --out out/reproduce
 	@echo "open out/reproduce/overheating/report.html"
 
-## test: the default suite (well under 10 minutes on 2 cores)
+## test: the default suite (well under 10 minutes on 2 cores: two worker processes, a test
+## file each at a time; most of a cold run is numba compiling kernels, one process a core)
 test: $(STAMP)
-	$(PY) -m pytest -m "not slow"
+	$(PY) -m pytest -m "not slow" -n 2 --dist loadfile
 
 ## test-slow: the long numerical checks (dt halving of both experiments, full studies)
 test-slow: $(STAMP)
