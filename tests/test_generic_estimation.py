@@ -438,7 +438,13 @@ def test_residual_structure_is_about_one_for_white_noise_and_large_for_a_course(
     course = 0.5 * np.sin(2 * np.pi * np.arange(1200) / 400.0)
     assert residual_structure(z + course) > STRUCTURE_LIMIT
     assert residual_structure(z + 5.0) == pytest.approx(residual_structure(z))  # RMS's job
-    assert residual_structure(3.0 * z) == pytest.approx(residual_structure(z))  # and the level
+    # and a level above the sigma's (a sigma that underrates the noise: the RMS check's job)
+    assert residual_structure(3.0 * z) == pytest.approx(residual_structure(1.5 * z))
+    # residuals well inside their sigma (RMS 0.3) with a course of 0.15 sigma: judged against
+    # the sigma (0.35), not against their own smaller spread (3.8, past the limit)
+    small = 0.3 * z + 0.15 * np.sin(2 * np.pi * np.arange(1200) / 400.0)
+    assert residual_structure(small) < 1.0
+    assert residual_structure(small / np.std(small)) > STRUCTURE_LIMIT
     assert np.isnan(residual_structure(z[:19]))
 
 

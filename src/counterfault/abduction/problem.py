@@ -578,7 +578,9 @@ def residual_structure(z: np.ndarray, window: int = STRUCTURE_WINDOW) -> float:
     million), far more where the model lacks a dynamic (a third thermal node between
     winding and housing: 5.8 and 22 on the housing temperature of the motor's reduced and
     generic fits, measured before the division by the residuals' own variance).  A constant
-    offset and the residuals' level are left to the RMS residual.  NaN below 20 bins."""
+    offset and the residuals' level are left to the RMS residual: the batch means' variance
+    is divided by the residuals' own variance, or by 1 (the noise model's) where that is
+    larger.  NaN below 20 bins."""
     z = np.asarray(z, dtype=float)
     z = z[np.isfinite(z)]
     if z.size < 20:
@@ -586,10 +588,13 @@ def residual_structure(z: np.ndarray, window: int = STRUCTURE_WINDOW) -> float:
     w = max(2, min(window, z.size // 10))
     m = z.size // w
     means = z[: m * w].reshape(m, w).mean(axis=1)
-    # relative to the residuals' own spread: a noise level the sigma misjudges is the RMS
-    # check's to judge, not a course in time (white residuals at RMS 2.3 read 5.3 otherwise)
-    spread = float(np.var(z[: m * w]))
-    return float(np.var(means) * w / spread) if spread > 0 else math.nan
+    # relative to the residuals' own spread where that exceeds the noise model's (1): a noise
+    # level the sigma underrates is the RMS check's to judge, not a course in time (white
+    # residuals at RMS 2.3 read 5.3 otherwise); where the sigma overrates it, a course is
+    # judged against the sigma (a 0.29 V sector drop left the current's residuals at RMS 0.3
+    # with a course of a tenth of a sigma: 4.1 against their own spread, 0.4 against 1)
+    spread = max(float(np.var(z[: m * w])), 1.0)
+    return float(np.var(means) * w / spread)
 
 
 def structure_weighted_information(
