@@ -849,10 +849,18 @@ def _on_threads(fn: Callable[[int], _T], n: int) -> list[_T]:
     threads = min(_fit_threads(), n)
     if threads <= 1:
         return [fn(j) for j in range(n)]
+    import numba
+
+    def one(j: int) -> _T:
+        # a fit that simulates (the generic estimator) steps its worlds on this thread alone:
+        # numba's thread count is per thread, and the threads share the cores already
+        numba.set_num_threads(1)
+        return fn(j)
+
     from concurrent.futures import ThreadPoolExecutor
 
     with ThreadPoolExecutor(threads, "counterfault-calibration-fits") as pool:
-        return list(pool.map(fn, range(n)))
+        return list(pool.map(one, range(n)))
 
 
 def _one_blas_thread(fn: _F) -> _F:
