@@ -364,6 +364,8 @@ def test_cli_explain_with_a_log_and_abduce(tmp_path, scenario, logged):
     out = tmp_path / "ab"
     r = CliRunner().invoke(app, ["abduce", str(scen), str(traj), "--out", str(out)])
     assert r.exit_code == 0, r.output
+    assert "model form three_node (a third thermal node" in r.output  # the check is shown
+    assert json.loads((out / "estimate.json").read_text())["model_forms"]["three_node"]
     assert (out / "estimate.json").exists() and (out / "hidden.csv").exists()
     assert (out / "fit.png").stat().st_size > 10_000
     # both reports hold the estimate: its band, residuals and parameter table

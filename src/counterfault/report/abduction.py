@@ -40,6 +40,11 @@ def estimate_lines(est: Any) -> list[str]:
             f"estimated peak {name} {arr[1, j] - off:.4g} {unit} (95 % band"
             f" {arr[0, j] - off:.4g} .. {arr[2, j] - off:.4g}) at t = {est.hidden_t[j]:.0f} s"
         )
+    for name, mf in est.model_forms.items():
+        lines.append(
+            f"model form {name} ({mf['description']}): P = {mf['probability']:.2g}, log Bayes"
+            f" factor {mf['log_bayes_factor']:.3g} (the bands above mix it in by that weight)"
+        )
     for n in est.notes:
         lines.append(f"note: {n}")
     return lines
