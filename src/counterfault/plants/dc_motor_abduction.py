@@ -599,6 +599,15 @@ MAX_SUB = 64
 def _thermal3_kernel():
     import numba
 
+    @numba.njit(cache=True, nogil=True, inline="always")
+    def rates(Tw, Tm, Th, a0, aa, q, ta, g, gha, cw, cm, ch):
+        # dT/dt of winding, middle node (0 where massless: cm = 0) and housing
+        return (
+            (a0 + aa * Tw - (Tw - Tm) * g) * cw,
+            ((Tw - Tm) - (Tm - Th)) * g * cm,
+            (q + (Tm - Th) * g - (Th - ta) * gha) * ch,
+        )
+
     @numba.njit(cache=True, nogil=True)
     def thermal3(R0, al, Tref, Rwh, Rha, Cw, Ch, eh, kv, sm, i2, w2, Ta, Tw0, Th0, B):
         # the three-node ladder (MODEL_FORMS["three_node"]): winding, a middle node of
@@ -633,29 +642,18 @@ def _thermal3_kernel():
             q = eh * kv * w2[k]
             ta = Ta[k]
             for _ in range(sub):
-                if massless:
+                if massless:  # the middle node at the mean of its neighbours
                     Tm = 0.5 * (Tw + Th)
-                a1 = (a0 + aa * Tw - (Tw - Tm) * g) * cw
-                m1 = ((Tw - Tm) - (Tm - Th)) * g * cm
-                b1 = (q + (Tm - Th) * g - (Th - ta) * gha) * ch
-                w_ = Tw + hh * a1
-                h_ = Th + hh * b1
+                a1, m1, b1 = rates(Tw, Tm, Th, a0, aa, q, ta, g, gha, cw, cm, ch)
+                w_, h_ = Tw + hh * a1, Th + hh * b1
                 m_ = 0.5 * (w_ + h_) if massless else Tm + hh * m1
-                a2 = (a0 + aa * w_ - (w_ - m_) * g) * cw
-                m2 = ((w_ - m_) - (m_ - h_)) * g * cm
-                b2 = (q + (m_ - h_) * g - (h_ - ta) * gha) * ch
-                w_ = Tw + hh * a2
-                h_ = Th + hh * b2
+                a2, m2, b2 = rates(w_, m_, h_, a0, aa, q, ta, g, gha, cw, cm, ch)
+                w_, h_ = Tw + hh * a2, Th + hh * b2
                 m_ = 0.5 * (w_ + h_) if massless else Tm + hh * m2
-                a3 = (a0 + aa * w_ - (w_ - m_) * g) * cw
-                m3 = ((w_ - m_) - (m_ - h_)) * g * cm
-                b3 = (q + (m_ - h_) * g - (h_ - ta) * gha) * ch
-                w_ = Tw + h * a3
-                h_ = Th + h * b3
+                a3, m3, b3 = rates(w_, m_, h_, a0, aa, q, ta, g, gha, cw, cm, ch)
+                w_, h_ = Tw + h * a3, Th + h * b3
                 m_ = 0.5 * (w_ + h_) if massless else Tm + h * m3
-                a4 = (a0 + aa * w_ - (w_ - m_) * g) * cw
-                m4 = ((w_ - m_) - (m_ - h_)) * g * cm
-                b4 = (q + (m_ - h_) * g - (h_ - ta) * gha) * ch
+                a4, m4, b4 = rates(w_, m_, h_, a0, aa, q, ta, g, gha, cw, cm, ch)
                 Twn = Tw + h6 * (a1 + 2 * a2 + 2 * a3 + a4)
                 Thn = Th + h6 * (b1 + 2 * b2 + 2 * b3 + b4)
                 Tm = Tm + h6 * (m1 + 2 * m2 + 2 * m3 + m4)
