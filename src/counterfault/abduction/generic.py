@@ -779,8 +779,13 @@ def _polish(x, resid, jac, coords: _Coords, steps: int = 3) -> tuple[np.ndarray,
 #: onset: a start far from the truth would take the local fit hundreds of steps)
 ONSET_GRID = 24
 #: the profiled onset grid gives a second start where its cost is below this share of the
-#: held grid's; every start but the best is fitted for at most OTHER_START_NFEV evaluations
+#: held grid's, or below it and below the cost without the fault by PROFILE_DROP (a
+#: chi-square drop of 3 sigma for one quantity; near its detectable size a fault lowers the
+#: cost by a fifth, not a half, and the held grid, the guess 11 times too large, put a
+#: three-tank clog at 3.9x its MDS at the log's end, 597.7 s for 268 s); every start but
+#: the best is fitted for at most OTHER_START_NFEV evaluations
 PROFILE_GAIN = 0.5
+PROFILE_DROP = 9.0
 OTHER_START_NFEV = 25
 
 
@@ -796,7 +801,8 @@ def _onset_starts(x0, coords, onset_j, simulate_set, prior_res, problem) -> list
     grid point: the residual is linear in a small fault, so the world without it and each
     grid world with the guess ``m0`` give the slope ``s = (r(m0) - r(0)) / m0`` and the best
     magnitude ``m* = -s.r(0) / s.s`` (at least 0 for a fault of one sign).  Where that cost
-    is below :data:`PROFILE_GAIN` times the held one, a second start takes the profiled
+    is below :data:`PROFILE_GAIN` times the held one, or below the held one and the cost
+    without the fault by :data:`PROFILE_DROP`, a second start takes the profiled
     onset and the best of ``m*`` and a ladder of magnitudes below the guess; the caller fits
     from each start (the others than the least costly on a budget) and keeps the lower final
     cost (several faults profiled one at a time each take the others' effect, which can make
@@ -844,7 +850,8 @@ def _onset_starts(x0, coords, onset_j, simulate_set, prior_res, problem) -> list
                 continue
             r0, prior = rs[0], float(np.sum(prior_res(off) ** 2))
             m0 = float(xs[0][m])
-            best = (float(np.sum(r0**2)) + prior, float(grid[-1]), 0.0)
+            c_off = float(np.sum(r0**2)) + prior  # the cost without the fault
+            best = (c_off, float(grid[-1]), 0.0)
             for g, rg in zip(grid, grid_rs, strict=True):
                 slope = (rg - r0) / m0
                 ss = float(slope @ slope)
@@ -856,7 +863,9 @@ def _onset_starts(x0, coords, onset_j, simulate_set, prior_res, problem) -> list
                 cost = float(np.sum((r0 + mstar * slope) ** 2)) + prior
                 if cost < best[0]:
                     best = (cost, float(g), mstar)
-            if best[0] < PROFILE_GAIN * held[k]:
+            if best[0] < held[k] and (
+                best[0] < PROFILE_GAIN * held[k] or c_off - best[0] > PROFILE_DROP
+            ):
                 changed = True
                 x[j] = best[1]
                 # the linearised m* errs where the guess is far into the nonlinear range (a
