@@ -621,10 +621,9 @@ def _thermal3_kernel():
         ch = 1.0 / Ch
         Cm = sm * Cw
         tau = Cm / (2.0 * g)
-        sub = max(4, int(math.ceil(2.0 * B / tau))) if tau > 0.0 else MAX_SUB + 1
-        massless = sub > MAX_SUB
-        if massless:
-            sub = 4
+        need = 2.0 * B / tau if tau > 0.0 else math.inf  # sub-steps: h at most tau / 2
+        massless = not need <= MAX_SUB  # (a NaN too: no sub-step count from it)
+        sub = 4 if massless else max(4, int(math.ceil(need)))
         cm = 0.0 if massless else 1.0 / Cm
         h = B / sub
         hh = 0.5 * h
