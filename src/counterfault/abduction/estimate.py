@@ -218,11 +218,10 @@ def _fit_reduced(
     top = max(lz.values())
     tot = sum(math.exp(z - top) for z in lz.values())
     prob = {k: math.exp(z - top) / tot for k, z in lz.items()}
-    for name, (_, description) in forms.items():
+    for name, (extra, description) in forms.items():
         if name not in lz:
             continue
         ev = fits[name][0]
-        extra = forms[name][0]
         report[name] = {
             "description": description,
             "probability": prob[name],
