@@ -545,7 +545,12 @@ def _diagnose_all(case, cal, specs, args, recs, progress) -> None:
             continue
         t = time.perf_counter()
         d = diagnose(
-            case, s["log"], max_faults=args.max_faults, calibration=cal, method=args.method
+            case,
+            s["log"],
+            max_faults=args.max_faults,
+            calibration=cal,
+            method=args.method,
+            fit_onsets=args.onsets or None,
         )
         recs.append(_score(s, d, time.perf_counter() - t))
         s.pop("log", None)
@@ -564,7 +569,14 @@ def _estimator_mds(case, cal, args) -> dict[str, float]:
     lam = (norm.ppf(1 - 0.01 / 2) + norm.ppf(0.99)) ** 2
     s = {"params": dict(case.factual.parameters), "faults": [], "seed": 424242}
     _simulate(case, [s])
-    d = diagnose(case, s["log"], max_faults=1, calibration=cal, method=args.method)
+    d = diagnose(
+        case,
+        s["log"],
+        max_faults=1,
+        calibration=cal,
+        method=args.method,
+        fit_onsets=args.onsets or None,
+    )
     return {h.faults[0]: math.sqrt(lam) * h.sizes[h.faults[0]][1] for h in d.hypotheses if h.faults}
 
 
@@ -614,7 +626,7 @@ def run(args: argparse.Namespace) -> dict:
     cases = {k: v.case() for k, v in scen.items()}
     main = cases["load_steps"]
     cands, left_out, method = _estimable(main, args.method)
-    timed = method != "reduced"  # the generic estimator estimates onsets: faults begin mid-log
+    timed = method != "reduced" or args.onsets  # onsets estimated: faults begin mid-log
     iso = _Iso(main, cands, onsets=0.5 * args.duration if timed else None)
     recs: list[dict] = []
     t_cal = {}
@@ -628,6 +640,7 @@ def run(args: argparse.Namespace) -> dict:
             rate=RATE,
             calibration_cache=cache,
             method=args.method,
+            fit_onsets=args.onsets or None,
         )
         t_cal[name] = time.perf_counter() - t
 
@@ -963,6 +976,11 @@ def main(argv: list[str] | None = None) -> None:
         default="auto",
         help="the motor's estimator: auto (its reduced model, six faults, onsets at 0 s) or"
         " generic (the decoupled model: all eight faults, onsets drawn and estimated)",
+    )
+    ap.add_argument(
+        "--onsets",
+        action="store_true",
+        help="the motor's reduced model estimates onsets too (logs with onsets mid-log)",
     )
     ap.add_argument("--calibration-cache", default=None, help="folder to keep thresholds in")
     ap.add_argument("--records", action="store_true", help="every log's record in the JSON")

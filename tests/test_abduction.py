@@ -156,7 +156,8 @@ def test_the_three_node_network_nests_the_two_node_one():
     from counterfault.plants import dc_motor_abduction as rm
 
     i2, w2, Ta = _thermal_inputs()
-    par = (0.3, 0.0039, 298.15, 1.93, 4.65, 22.2, 240.0, 0.2, 2e-6)
+    n = i2.size
+    par = (np.full(n, 0.3), 0.0039, 298.15, 1.93, 4.65, 22.2, 240.0, 0.2, np.full(n, 2e-6))
     Tw2, Th2 = rm._thermal_kernel()(*par, i2, w2, Ta, 298.15, 298.15, 1.0, 4)
     Tw3, Th3 = rm._thermal3_kernel()(*par, 1e-9, i2, w2, Ta, 298.15, 298.15, 1.0)
     assert np.max(np.abs(Tw3 - Tw2)) < 1e-10 and np.max(np.abs(Th3 - Th2)) < 1e-10
@@ -167,14 +168,16 @@ def test_the_three_node_network_agrees_with_an_independent_solver():
     # as the integral of T over the bin: the kernel's RK4 (h = B/sub) is far more accurate
     # than its bin mean (the trapezoid over its sub-steps, error h^2/12 T'' per bin: T'' up to
     # ~0.05 K/s^2 after the current step, h 0.25 s here: ~3e-4 K); measured 7e-5 K on T_w,
-    # 5e-4 K asked
+    # 5e-4 K asked.  R0 and k_r per bin, with a step each (a resistance fault from 100 s, a
+    # viscous one from 200 s: faults that begin inside the log)
     from scipy.integrate import solve_ivp
 
     from counterfault.plants import dc_motor_abduction as rm
 
     i2, w2, Ta = _thermal_inputs()
-    R0, al, Tref, Rwh, Rha, Cw, Ch = 0.3, 0.0039, 298.15, 1.93, 4.65, 22.2, 240.0
-    eh, kv, sm = 0.2, 2e-6, 0.5
+    al, Tref, Rwh, Rha, Cw, Ch = 0.0039, 298.15, 1.93, 4.65, 22.2, 240.0
+    R0 = np.where(np.arange(i2.size) < 100, 0.3, 0.4)
+    eh, kv, sm = 0.2, np.where(np.arange(i2.size) < 200, 2e-6, 4e-5), 0.5
     Tw3, Th3 = rm._thermal3_kernel()(
         R0, al, Tref, Rwh, Rha, Cw, Ch, eh, kv, sm, i2, w2, Ta, 298.15, 298.15, 1.0
     )
@@ -182,9 +185,9 @@ def test_the_three_node_network_agrees_with_an_independent_solver():
 
     def rhs(t, y, k):
         Tw, Tm, Th = y[:3]
-        dw = (i2[k] * R0 * (1 + al * (Tw - Tref)) - (Tw - Tm) * g) / Cw
+        dw = (i2[k] * R0[k] * (1 + al * (Tw - Tref)) - (Tw - Tm) * g) / Cw
         dm = ((Tw - Tm) - (Tm - Th)) * g / (sm * Cw)
-        dh = (eh * kv * w2[k] + (Tm - Th) * g - (Th - Ta[k]) / Rha) / Ch
+        dh = (eh * kv[k] * w2[k] + (Tm - Th) * g - (Th - Ta[k]) / Rha) / Ch
         return [dw, dm, dh, Tw, Th]
 
     y = np.array([298.15, 298.15, 298.15, 0.0, 0.0])
@@ -198,6 +201,78 @@ def test_the_three_node_network_agrees_with_an_independent_solver():
     assert np.max(np.abs(Tw3 - np.array(ref_w))) < 5e-4
     assert np.max(np.abs(Th3 - np.array(ref_h))) < 5e-4
     assert np.ptp(Tw3) > 10.0  # the winding heats: the comparison is not of constants
+
+
+def test_per_bin_parameters_that_are_constant_give_the_scalars_doubles(case, logged):
+    # a timed fault makes R0 and k_r arrays of one value per bin; where they are constant
+    # the thermal network, the model's bin means and its residuals are the same doubles as
+    # with the scalars (the untimed fits' bits are unchanged)
+    from counterfault.plants import dc_motor_abduction as rm
+
+    est = abduce(case, logged[1], model_forms=False, band_samples=0)
+    F = rm.features(
+        logged[1],
+        case.exogenous.profiles(case.plant),
+        case.nominal,
+        {"u": 0.0, "i": 0.0, "omega": 0.0, "T_h": 0.0},
+        duration=case.options.duration,
+    )
+    v = est.values()
+    n = F.t.size
+    va = {**v, "R0": np.full(n, v["R0"]), "k_r": np.full(n, v["k_r"]), "k": np.full(n, v["k"])}
+    for a, b in zip(rm.hidden(v, F).values(), rm.hidden(va, F).values(), strict=True):
+        assert np.array_equal(a, b)
+    ra, rb = rm.residuals(v, F), rm.residuals(va, F)
+    assert all(np.array_equal(ra[c], rb[c]) for c in ra)
+    # ... and a step moves the bins after it only
+    step = {**va, "R0": np.where(np.arange(n) < 150, v["R0"], 1.2 * v["R0"])}
+    hs = rm.hidden(step, F)["T_w"]
+    h0 = rm.hidden(v, F)["T_w"]
+    assert np.array_equal(hs[:150], h0[:150]) and np.all(hs[151:] > h0[151:])
+
+
+def _onset_case(case, fault):
+    world = replace(case.factual, faults=(fault,))
+    return _log_of(case, world)[1]
+
+
+@pytest.mark.parametrize(
+    "fid, size, onset",
+    [
+        ("FEF1", 0.03, 120.0),  # a resistance step: 0.7 prior sd, seen only as a change
+        ("FEF4", 0.003, 150.0),  # the motor constant, with the load step
+        ("FMF1", 3e-5, 90.0),  # viscous friction 20x its healthy value
+        ("FEF2", 0.05, 200.0),  # an additive brush drop
+    ],
+)
+def test_the_reduced_model_estimates_an_onset_inside_the_log(case, fid, size, onset):
+    # the analyst guesses half the size and the middle of the log: the onset comes out
+    # within three sd of the truth (and that sd under a bin: these changes are hundreds of
+    # the bin means' sd), the size within three sd, the healthy value from the bins before
+    # the onset (data-determined), every channel adequate
+    log = _onset_case(case, Fault(fid, size, onset))
+    guess = replace(case.factual, faults=(Fault(fid, 0.5 * size, 150.0),))
+    est = abduce(replace(case, factual=guess), log, fit_onsets=(fid,), model_forms=False)
+    assert est.method == "reduced" and est.adequate, est.fit
+    fe = est.faults[fid]
+    assert abs(fe.onset - onset) <= 3.0 * fe.onset_sd and fe.onset_sd < 1.0, fe
+    assert abs(fe.magnitude - size) <= 3.0 * fe.sd, fe
+    assert fe.determined_by == "data" and fe.active, fe
+    assert est.to_dict()["faults"][fid]["onset"] == fe.onset
+    w = est.world()
+    assert [(f.id, f.start) for f in w.faults] == [(fid, fe.onset)]
+
+
+def test_a_declared_onset_is_taken_as_given_by_the_reduced_model(case):
+    log = _onset_case(case, Fault("FEF1", 0.03, 120.0))
+    guess = replace(case.factual, faults=(Fault("FEF1", 0.01, 120.0),))
+    est = abduce(replace(case, factual=guess), log, model_forms=False)
+    fe = est.faults["FEF1"]
+    assert est.method == "reduced" and est.adequate and fe.onset is None
+    assert abs(fe.magnitude - 0.03) <= 3.0 * fe.sd and fe.sd < 1e-3, fe
+    # the whole-log reading of the same log is refused: the step is a misfit
+    whole = replace(case.factual, faults=(Fault("FEF1", 0.01, 0.0),))
+    assert not abduce(replace(case, factual=whole), log, model_forms=False).adequate
 
 
 def test_an_in_model_log_keeps_the_two_node_bands(case, logged, estimate):

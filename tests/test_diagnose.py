@@ -259,8 +259,6 @@ def test_bad_arguments_are_refused_naming_them(case, cal, fmf1):
     short = replace(case, options=replace(case.options, duration=5.0))
     with pytest.raises(DiagnosisError, match="at least 10 are needed"):
         diagnose(short, log, calibration=cal)
-    with pytest.raises(DiagnosisError, match="only the generic estimator"):
-        diagnose(case, log, fit_onsets=True, calibration=cal)
     other = replace(cal, nominal={**cal.nominal, "k": 1.0})
     with pytest.raises(DiagnosisError, match="calibration: made for other"):
         diagnose(case, log, calibration=other)

@@ -272,11 +272,6 @@ def test_given_no_onset_then_the_onsets_are_estimated_with_their_sd(tank):
     assert {f.id: f.start for f in w.faults} == {
         f.id: est.faults[f.id].onset for f in case.factual.faults
     }
-    with pytest.raises(AbductionError, match="reduced model cannot estimate an onset"):
-        from counterfault.io.scenario import load_scenario as _ls
-
-        mc = _ls("overheating").case()
-        abduce(mc, log, fit_onsets=("FMF1",), method="reduced")
 
 
 @pytest.fixture(scope="module")
@@ -336,7 +331,7 @@ def test_a_timed_motor_fault_is_estimated_with_and_without_its_onset():
     log = truth_log(replace(case, factual=truth), 1000.0)
     for start, onsets in ((200.0, ()), (600.0, ("FEF1",))):
         guess = replace(fac, faults=tuple(fac.faults) + (Fault("FEF1", 0.05, start, np.inf),))
-        est = abduce(replace(case, factual=guess), log, fit_onsets=onsets)
+        est = abduce(replace(case, factual=guess), log, fit_onsets=onsets, method="generic")
         assert est.method == "generic" and est.adequate, est.fit
         fe = est.faults["FEF1"]
         assert abs(fe.magnitude - 0.10) <= 2.0 * fe.sd + 5e-5, fe
@@ -344,6 +339,16 @@ def test_a_timed_motor_fault_is_estimated_with_and_without_its_onset():
             assert abs(fe.onset - 200.0) <= 3.0 * fe.onset_sd, fe
         k = est.parameters["k"]
         assert abs(k.estimate - case.nominal["k"]) < k.prior.sd, k
+        # the default (auto) is the motor's reduced model, which takes a timed fault per bin
+        # (its bins after the onset): the same answer, within its own sd; the onset within
+        # three sd, and that sd under a bin (a 0.1 ohm step is 2600 sd of the bin means)
+        red = abduce(replace(case, factual=guess), log, fit_onsets=onsets)
+        assert red.method == "reduced" and red.adequate, red.fit
+        fr = red.faults["FEF1"]
+        assert abs(fr.magnitude - 0.10) <= 3.0 * fr.sd, fr
+        if onsets:
+            assert abs(fr.onset - 200.0) <= 3.0 * fr.onset_sd and fr.onset_sd < 1.0, fr
+            assert red.world().faults[-1].start == fr.onset
 
 
 def test_a_plant_file_with_substituted_sensors_estimates_through_the_decoupled_model(tmp_path):

@@ -835,6 +835,14 @@ def diagnose(
             " default: the scenario's \\[abduction] method"
         ),
     ] = None,
+    onsets: Annotated[
+        bool | None,
+        typer.Option(
+            "--onsets/--whole-log",
+            help="estimate each fault's onset (default: the generic estimator does, the"
+            " reduced model takes every fault over the whole log)",
+        ),
+    ] = None,
     as_json: Annotated[
         bool, typer.Option("--json", help="print one JSON object on stdout")
     ] = False,
@@ -870,6 +878,7 @@ def diagnose(
                 bin_width=opts.get("bin_width", 1.0),
                 adequacy_limit=opts.get("adequacy_limit", 3.0),
                 method=method if method is not None else opts.get("method", "auto"),
+                fit_onsets=onsets,
                 progress=cb,
                 calibration_cache=cal_dir,
             )

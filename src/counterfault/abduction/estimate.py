@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from counterfault.abduction.problem import (
+    ONSET,
     STRUCTURE_LIMIT,
     AbductionError,
     Estimate,
@@ -167,7 +168,7 @@ def abduce_problem(
             " estimation.reduced_model is not set); the generic estimator serves it"
         )
     simple = not problem.timed and not problem.fit_onsets
-    if method == "reduced" or (method == "auto" and rm is not None and simple):
+    if method == "reduced" or (method == "auto" and rm is not None):
         return _fit_reduced(problem, rm, feature_cache, warm_start)
     from counterfault.abduction import generic
 
@@ -287,17 +288,6 @@ def _reduced_fit(
 
     t_start = time.perf_counter()
     rm = reduced_model(plant)
-    if problem.fit_onsets:
-        raise AbductionError(
-            f"fit_onsets {list(problem.fit_onsets)}: the reduced model cannot estimate an onset"
-            " (method='generic' does)"
-        )
-    for f in problem.timed:
-        raise AbductionError(
-            f"fault {f.id}: a candidate fault with a time window ({f.start:g} s to"
-            f" {f.end:g} s): the reduced model assumes each fault acts over the whole log"
-            " (method='generic' estimates it)"
-        )
     tol = rm.tolerances()
     for p, v in (tolerances or {}).items():
         if p not in plant.parameter_names:
@@ -354,22 +344,44 @@ def _reduced_fit(
     if problem.protocol_offsets and hasattr(rm, "with_offsets"):
         F = rm.with_offsets(F, problem.protocol_offsets)
     cands = {f.id: f for f in template.faults}
-    links = {fid: rm.LINKS[fid] for fid in cands if fid in rm.LINKS}
+    additive = [fid for fid in rm.ADDITIVE_FAULTS if fid in cands]
+    # a fault with a window inside the log, or an onset to estimate, acts on the bins after
+    # its onset only (share_after): a linked one as healthy value (fitted, with its prior)
+    # plus sign x magnitude, an additive one as magnitude; faults the reduced model does not
+    # see (UNSEEN) keep the scenario's magnitude and window
+    t_end = t0 + duration
+    timed = {
+        fid: f
+        for fid, f in cands.items()
+        if (fid in rm.LINKS or fid in additive)
+        and (f.start > t0 or f.end < t_end or fid in problem.fit_onsets)
+    }
+    onset_ids = [fid for fid in timed if fid in problem.fit_onsets]
+    links = {fid: rm.LINKS[fid] for fid in cands if fid in rm.LINKS and fid not in timed}
+    tlinks = {fid: rm.LINKS[fid] for fid in timed if fid in rm.LINKS}
     linked_params = {par for par, _ in links.values()}
     # a parameter the log cannot move from its prior (the reduced model says which: the
     # motor's J without acceleration in the log) keeps its nominal value: fitted, its
     # posterior draws would only spread the analyst's worlds over the prior
     held = set(rm.held_parameters(F, nominal, tol)) if hasattr(rm, "held_parameters") else set()
+    held -= {par for par, _ in tlinks.values()}
     fitted = [
-        p for p in (*rm.PARAMETERS, *extra) if p in linked_params or (p in priors and p not in held)
+        p
+        for p in (*rm.PARAMETERS, *extra)
+        if p in linked_params
+        or (p in priors and p not in held)
+        or p in {par for par, _ in tlinks.values()}
     ]
-    additive = [fid for fid in rm.ADDITIVE_FAULTS if fid in cands]
-    names = tuple(fitted + additive)
+    names = tuple(fitted + additive + list(tlinks) + [ONSET + fid for fid in onset_ids])
     start = rm.start_values(F, fnom, fitted)
-    x0 = np.array(
-        [math.log(start[n] / fnom[n]) for n in fitted]
-        + [max(cands[f].magnitude, 1e-3) for f in additive]
-    )
+
+    def magnitudes() -> list[float]:
+        return [max(cands[f].magnitude, 1e-3) for f in additive] + [
+            float(cands[f].magnitude) for f in tlinks
+        ]
+
+    onset0 = [float(min(max(cands[f].start, t0), cands[f].end)) for f in onset_ids]
+    x0 = np.array([math.log(start[n] / fnom[n]) for n in fitted] + magnitudes() + onset0)
     x_warm = None
     if warm is not None and warm.method == "reduced":
         ws = dict(start)
@@ -377,10 +389,7 @@ def _reduced_fit(
             pe = warm.parameters.get(n)
             if pe is not None and pe.estimate > 0 and math.isfinite(pe.estimate):
                 ws[n] = pe.estimate
-        x_warm = np.array(
-            [math.log(ws[n] / fnom[n]) for n in fitted]
-            + [max(cands[f].magnitude, 1e-3) for f in additive]
-        )
+        x_warm = np.array([math.log(ws[n] / fnom[n]) for n in fitted] + magnitudes() + onset0)
     # prior residuals in log space (sd of the uniform prior, relative)
     prior_idx = [j for j, n in enumerate(fitted) if n in priors and n not in linked_params]
     prior_sd = np.array([priors[fitted[j]].tolerance / math.sqrt(3.0) for j in prior_idx])
@@ -396,7 +405,27 @@ def _reduced_fit(
                 v[n] = float(xi)
         return v
 
-    channels = tuple(rm.residuals(values(x0), F))  # rm.CHANNELS, and any the offsets add
+    def onset_of(v: Mapping[str, float], fid: str) -> float:
+        f = timed[fid]
+        return min(max(v.get(ONSET + fid, f.start), t0), f.end)
+
+    def model(x: np.ndarray) -> dict[str, Any]:
+        # the values the reduced model reads: a timed fault's parameter or size per bin
+        v: dict[str, Any] = values(x)
+        for fid, f in timed.items():
+            s = share_after(F.t, F.B, onset_of(v, fid), f.end)
+            if fid in tlinks:
+                par, sign = tlinks[fid]
+                v[par] = v[par] + sign * v[fid] * s
+            else:
+                v[fid] = v[fid] * s
+        return v
+
+    r_start = rm.residuals(model(x0), F)
+    channels = tuple(r_start)  # rm.CHANNELS, and any the offsets add
+    # the rows of each channel's residuals, and the priors' (the onset scan's blocks)
+    blocks = [0, *np.cumsum([r_start[c].size for c in channels]).tolist()]
+    blocks.append(blocks[-1] + len(prior_idx))
 
     def resid(x: np.ndarray) -> np.ndarray:
         # a trial step far out (a log the model cannot explain) must not overflow: effective
@@ -404,9 +433,82 @@ def _reduced_fit(
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             xc = x.copy()
             xc[: len(fitted)] = np.clip(xc[: len(fitted)], -6.0, 6.0)
-            r = rm.residuals(values(xc), F)
+            r = rm.residuals(model(xc), F)
             out = np.concatenate([r[c] for c in channels] + [x[prior_idx] / prior_sd])
         return np.where(np.isfinite(out), np.clip(out, -1e12, 1e12), 1e12)
+
+    # each estimated onset starts where a scan of the log puts it (the fault's size profiled
+    # at every onset of a grid, the other faults absent); its profile gives the onset's spread
+    profile_sd: dict[str, float] = {}
+    if onset_ids:
+        mag_j = {fid: names.index(fid) for fid in timed}
+        if x_warm is None:
+            # the scan needs the fit without the timed faults (the closed-form start is far
+            # off: chi-square 1e7-1e8 on 300 s logs): fitted first, it starts the fit too
+            x_warm = _without_faults(resid, x0, [mag_j[f] for f in timed], names)
+        base = x_warm.copy()
+        base[[mag_j[f] for f in timed]] = 0.0
+        for fid in onset_ids:
+            jo = names.index(ONSET + fid)
+            # the scan depends on the log's features, the fitted parameters' values and the
+            # fault, not on the hypothesis' other faults (absent in its base): kept in the
+            # log's cache, a double-fault hypothesis reuses its singles' scans
+            untimed = [n for n in additive if n not in timed]
+            skey = (
+                "onset-scan",
+                sector,
+                F.goff is not None,
+                form,
+                fid,
+                tuple(fitted),
+                base[: len(fitted)].tobytes(),
+                tuple(float(base[names.index(n)]) for n in untimed),
+            )
+            hit = cache.get(skey) if cache is not None else None
+            if hit is None:
+                hit = _scan_onset(
+                    resid,
+                    base,
+                    mag_j[fid],
+                    jo,
+                    [j for j, n in enumerate(names) if n not in timed and not n.startswith(ONSET)],
+                    blocks,
+                    F.t,
+                    F.B,
+                    t0,
+                    timed[fid].end,
+                    plant.fault(fid).sign != "any",
+                    _guess_size(cands[fid], fnom, tlinks.get(fid)),
+                )
+                if cache is not None:
+                    cache[skey] = hit
+            t_best, m_best, profile_sd[fid] = hit
+            for xs in (x0, x_warm):
+                if xs is not None:
+                    xs[jo], xs[mag_j[fid]] = t_best, m_best
+
+    jac: Any = "2-point"  # scipy's forward differences
+    onset_cols = {names.index(ONSET + f) for f in onset_ids}
+    if onset_cols:
+
+        def jac(x: np.ndarray) -> np.ndarray:
+            # scipy's forward differences, but central ones of ONSET_STEP bins for an onset:
+            # a bin's share is linear in the onset inside the bin and flat beyond, so a
+            # one-sided difference at a bin edge sees one side only (the fit stopped there)
+            r0 = resid(x)
+            out = np.empty((r0.size, x.size))
+            for j in range(x.size):
+                xp = x.copy()
+                if j in onset_cols:
+                    h = ONSET_STEP * F.B
+                    xm = x.copy()
+                    xp[j] += h
+                    xm[j] -= h
+                    out[:, j] = (resid(xp) - resid(xm)) / (2.0 * h)
+                else:
+                    xp[j] += _EPS_STEP * max(1.0, abs(float(x[j])))
+                    out[:, j] = (resid(xp) - r0) / (xp[j] - x[j])
+            return out
 
     # unbounded: trf with bounds stalls in the tau_C / k_r / eta_h valley (measured); an
     # additive fault estimated below zero is reported as 0 and inactive
@@ -416,12 +518,89 @@ def _reduced_fit(
             # from the warm start for a few evaluations; the closed form where that did not
             # converge (a real fault's optimum can be far from the healthy one: FMF1 at 30
             # k_r0 took 104 evaluations from the healthy fit, 8 from the closed form)
-            sol = least_squares(resid, x_warm, method="trf", x_scale="jac", max_nfev=WARM_NFEV)
+            sol = least_squares(
+                resid, x_warm, method="trf", x_scale="jac", jac=jac, max_nfev=WARM_NFEV
+            )
             if sol.status <= 0:
                 sol = None
         if sol is None:
-            sol = least_squares(resid, x0, method="trf", x_scale="jac")
-    r = rm.residuals(values(sol.x), F)
+            sol = least_squares(resid, x0, method="trf", x_scale="jac", jac=jac)
+        for _ in range(ONSET_POLISH if onset_ids else 0):
+            # the scan's linearisation about the fit without the faults can be a few bins
+            # off (a viscous-friction step 20x the healthy value: 97 s for 90 s), and the
+            # cost is flat on one side of a bin edge: scanned again about the fit, every bin
+            # of the neighbourhood, and fitted again from a better onset
+            x1 = sol.x.copy()
+            moved = False
+            for fid in onset_ids:
+                jo, jm = names.index(ONSET + fid), names.index(fid)
+                base = x1.copy()
+                base[jm] = 0.0
+                here = float(x1[jo])
+                t_best, m_best, _ = _scan_onset(
+                    resid,
+                    base,
+                    jm,
+                    jo,
+                    [j for j, n in enumerate(names) if n not in timed and not n.startswith(ONSET)],
+                    blocks,
+                    F.t,
+                    F.B,
+                    t0,
+                    timed[fid].end,
+                    plant.fault(fid).sign != "any",
+                    _guess_size(cands[fid], fnom, tlinks.get(fid)),
+                    window=(here - POLISH_BINS * F.B, here + POLISH_BINS * F.B),
+                )
+                if abs(t_best - here) > 0.5 * F.B:
+                    x1[jo], x1[jm], moved = t_best, m_best, True
+            if not moved:
+                break
+            again = least_squares(resid, x1, method="trf", x_scale="jac", jac=jac)
+            if not again.cost < sol.cost:
+                break
+            sol = again
+        for fid in onset_ids if x_warm is not None else ():
+            # a fault from the start beyond its healthy value's prior shows no change in
+            # the log, only an effective value the prior calls unlikely: the scan sees just
+            # the prior's relief (a few chi-square, below what noise gives at some onset),
+            # and the fit puts the fault at a noise onset with its size in the healthy
+            # value; where that value sits beyond a prior sd, the fault from the start
+            # (healthy value at the prior's centre) is fitted too
+            if fid not in tlinks:
+                continue
+            par, sign = tlinks[fid]
+            jp = names.index(par)
+            if not (jp in prior_idx and abs(sol.x[jp]) > prior_sd[prior_idx.index(jp)]):
+                continue
+            xs = sol.x.copy()
+            vs = values(sol.x)
+            xs[jp] = math.log(nominal[par] / fnom[par])
+            xs[names.index(fid)] = (vs[par] - nominal[par]) / sign
+            xs[names.index(ONSET + fid)] = t0
+            alt = least_squares(resid, xs, method="trf", x_scale="jac", jac=jac)
+            if alt.cost < sol.cost:
+                sol = alt
+        for fid in onset_ids:
+            # the onset's spread: the scan again, about the fit (the fault absent, the rest
+            # at its values), over the whole log
+            base = sol.x.copy()
+            base[names.index(fid)] = 0.0
+            profile_sd[fid] = _scan_onset(
+                resid,
+                base,
+                names.index(fid),
+                names.index(ONSET + fid),
+                [j for j, n in enumerate(names) if n not in timed and not n.startswith(ONSET)],
+                blocks,
+                F.t,
+                F.B,
+                t0,
+                timed[fid].end,
+                plant.fault(fid).sign != "any",
+                _guess_size(cands[fid], fnom, tlinks.get(fid)),
+            )[2]
+    r = rm.residuals(model(sol.x), F)
     fit = {c: float(np.sqrt(np.mean(r[c] ** 2))) for c in channels}
     structure = {c: residual_structure(r[c]) for c in channels}
     n_data = sum(r[c].size for c in channels)
@@ -432,6 +611,7 @@ def _reduced_fit(
     cov = 0.5 * (cov + cov.T)  # symmetric (sampled by eigendecomposition: PSD suffices)
     sd_x = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     v = values(sol.x)
+    vm = model(sol.x)  # per bin where a fault is timed
     parameters: dict[str, ParameterEstimate] = {}
     for j, n in enumerate(fitted):
         sd = v[n] * sd_x[j]
@@ -457,6 +637,33 @@ def _reduced_fit(
             if fd.sign != "any" and mag <= 0.0:
                 active = False
             faults[fid] = FaultEstimate(fid, eff, healthy, max(mag, 0.0), sd, by, active, par)
+        elif fid in timed:
+            j = names.index(fid)
+            raw = v[fid]
+            sd = float(sd_x[j])
+            onset = onset_sd = None
+            if fid in onset_ids:
+                # the local sd within the onset's bin, or the scan's profile where the log
+                # leaves it spread over many bins (a small fault)
+                onset = onset_of(v, fid)
+                onset_sd = max(float(sd_x[names.index(ONSET + fid)]), profile_sd[fid])
+            if fid in tlinks:
+                par, sign = tlinks[fid]
+                healthy = v[par]
+                eff = healthy + sign * raw
+                # the healthy value is the parameter before the onset: the log's bins before
+                # it determine it, or (a fault from the start) its prior does
+                sd_h = parameters[par].sd
+                by = "prior" if sd_h > max(abs(raw), abs(f.magnitude)) / 3.0 else "data"
+            else:
+                par, healthy, eff, by = None, 0.0, max(raw, 0.0), "data"
+            active = not (by == "data" and abs(raw) < 2.0 * sd)
+            if plant.fault(fid).sign != "any" and raw <= 0.0:
+                active = False
+            mag = max(raw, 0.0)
+            faults[fid] = FaultEstimate(
+                fid, eff, healthy, mag, sd, by, active, par, onset, onset_sd
+            )
         elif fid in additive:
             j = names.index(fid)
             mag = max(v[fid], 0.0)
@@ -471,11 +678,11 @@ def _reduced_fit(
     # drawn at once: one eigendecomposition; the draws one at a time gave the same numbers to
     # the last bit or two); none (band_samples 0, a calibration's fits): the band left open
     rng = np.random.default_rng(seed)
-    map_hidden = rm.hidden(v, F)
+    map_hidden = rm.hidden(vm, F)
     draws = {k: [] for k in map_hidden}
     if band_samples > 0:
         for xs in rng.multivariate_normal(sol.x, cov, size=band_samples, method="eigh"):
-            hs = rm.hidden(values(xs), F)  # values() holds a wild draw within e^6 of nominal
+            hs = rm.hidden(model(xs), F)  # values() holds a wild draw within e^6 of nominal
             for k in hs:
                 draws[k].append(hs[k])
     # a draw from a poorly determined fit (one the adequacy check refuses) can leave the
@@ -497,15 +704,18 @@ def _reduced_fit(
         if note:
             notes.append(note)
     information = Jm.T @ Jm
+    # the evidence's Occam factor over the coordinates every form shares the meaning of;
+    # an estimated onset is left out (its column is zero where it sits in unused bins)
+    kept = [j for j, n in enumerate(names) if not n.startswith(ONSET)]
     prior_chi2 = float(np.sum((sol.x[prior_idx] / prior_sd) ** 2)) if prior_idx else 0.0
     # Laplace: log p(log | form) = -chi2/2 - prior_chi2/2 - logdet(J^T J)/2 + k/2 log(2 pi)
     # - sum over the prior-carrying coordinates of log(sqrt(2 pi) sd); the flat directions
     # (faults, linked parameters) are common to every form and left out
-    sign, logdet = np.linalg.slogdet(information)
+    sign, logdet = np.linalg.slogdet(information[np.ix_(kept, kept)])
     logz = (
         -0.5 * (chi2 + prior_chi2)
         - 0.5 * logdet
-        + 0.5 * len(names) * math.log(2.0 * math.pi)
+        + 0.5 * len(kept) * math.log(2.0 * math.pi)
         - float(np.sum(np.log(math.sqrt(2.0 * math.pi) * prior_sd)))
         if sign > 0 and chi2 < 1e20
         else math.nan
@@ -526,7 +736,7 @@ def _reduced_fit(
         hidden_t=F.t,
         hidden=hidden,
         template=template,
-        series=rm.predict(v, F),
+        series=rm.predict(vm, F),
         notes=tuple(notes),
         seconds=time.perf_counter() - t_start,
         nfev=int(sol.nfev),
@@ -536,9 +746,142 @@ def _reduced_fit(
         prior_chi2=prior_chi2,
         n_data=int(n_data),
         information=information,
-        patterns=_patterns(rm, v, F),
+        patterns=_patterns(rm, vm, F),
     )
     return est, draws, logz
+
+
+def share_after(t: np.ndarray, B: float, start: float, end: float) -> np.ndarray:
+    """The share of each bin ``[t, t + B)`` that lies inside a fault's window [start, end)
+    (continuous in both: an onset estimated inside a bin moves that bin's share)."""
+    return np.clip((np.minimum(t + B, end) - np.maximum(t, start)) / B, 0.0, 1.0)
+
+
+#: an onset's central-difference step [bins]; bins either side the fit's onset is scanned
+#: again over, and how often (ONSET_POLISH)
+ONSET_STEP = 0.05
+POLISH_BINS = 12
+ONSET_POLISH = 2
+_EPS_STEP = float(np.finfo(float).eps) ** 0.5
+
+#: onsets tried by a first, coarse pass of the onset scan (the second tries every bin
+#: between the coarse best's neighbours)
+ONSET_SCAN = 48
+
+
+def _without_faults(resid: Any, x0: np.ndarray, faults: list[int], names: tuple) -> np.ndarray:
+    """``x0`` with the timed faults' sizes at 0 and everything else but the onsets fitted."""
+    from scipy.optimize import least_squares
+
+    free = [j for j, n in enumerate(names) if j not in faults and not n.startswith(ONSET)]
+    x = x0.copy()
+    x[faults] = 0.0
+
+    def r(z: np.ndarray) -> np.ndarray:
+        xs = x.copy()
+        xs[free] = z
+        return resid(xs)
+
+    with one_blas_thread():
+        # a start for the onset scan, not an estimate: the log's faults bend this fit into
+        # the friction / heat valley, where trf took 880 iterations on a 1200 s log
+        sol = least_squares(r, x0[free], method="trf", x_scale="jac", max_nfev=WARM_NFEV)
+    x[free] = sol.x
+    return x
+
+
+def _guess_size(f: Any, nominal: Mapping[str, float], link: tuple[str, float] | None) -> float:
+    """The size the onset scan probes a fault with: the scenario's guess, else a twentieth
+    of the parameter it shifts (any size serves: the scan is linear in it)."""
+    if f.magnitude != 0.0 and math.isfinite(f.magnitude):
+        return abs(float(f.magnitude))
+    return 0.05 * abs(nominal[link[0]]) if link is not None else 1e-3
+
+
+def _scan_onset(
+    resid: Any,
+    base: np.ndarray,
+    jm: int,
+    jo: int,
+    free: Sequence[int],
+    blocks: Sequence[int],
+    t: np.ndarray,
+    B: float,
+    t0: float,
+    t_end: float,
+    positive: bool,
+    delta: float,
+    window: tuple[float, float] | None = None,
+) -> tuple[float, float, float]:
+    """Where a fault's onset is most likely, the rest of the fit linearised about ``base``
+    (its faults absent): at each onset tried, the fault's signature g = d(residuals)/d(size)
+    (a difference of ``delta``), made orthogonal to what the ``free`` coordinates can take
+    (their Jacobian at ``base``: a healthy value that absorbed part of a late fault, or the
+    prior of one a fault from the start moves), and the drop of the chi-square its best size
+    gives, (r.g)^2 / g.g, summed over the residual blocks (rows ``blocks[i]`` to
+    ``blocks[i + 1]``: each channel, the priors), each with a size of its own: the
+    generalised likelihood ratio of a change at that time (a sign-restricted fault only
+    where the size comes out positive; the size returned: the block's that drops most).
+    Returns the best onset [s], its size, and the sd of the onset under the profile
+    exp(drop / 2) (a flat profile: a small fault whose onset the log hardly fixes).
+    ``window``: every bin inside it is tried (no coarse pass)."""
+    r0 = resid(base)
+    cols = []
+    for j in free:
+        h = 1e-6 * max(1.0, abs(float(base[j])))
+        x = base.copy()
+        x[j] += h
+        cols.append((resid(x) - r0) / h)
+    Q = np.linalg.qr(np.column_stack(cols))[0] if cols else np.zeros((r0.size, 0))
+    r_perp = r0 - Q @ (Q.T @ r0)
+    tried: dict[float, tuple[float, float]] = {}
+
+    def drop(ts: float) -> tuple[float, float]:
+        if ts not in tried:
+            x = base.copy()
+            x[jm], x[jo] = delta, ts
+            g = (resid(x) - r0) / delta
+            g = g - Q @ (Q.T @ g)
+            # per residual block (channel, and the priors): a channel that the healthy fit
+            # bent its parameters to follow (a housing temperature, 30x more sensitive than
+            # the current to a viscous-friction step) must not outweigh the one that shows
+            # the change (the current's step)
+            total, top, m_top = 0.0, 0.0, 0.0
+            for lo_, hi_ in zip(blocks[:-1], blocks[1:], strict=True):
+                gg = float(g[lo_:hi_] @ g[lo_:hi_])
+                rg = float(r_perp[lo_:hi_] @ g[lo_:hi_])
+                m = -rg / gg if gg > 0.0 and math.isfinite(gg) else 0.0
+                if gg > 0.0 and math.isfinite(m) and (m > 0.0 or not positive):
+                    d = rg * rg / gg
+                    total += d
+                    if d > top:
+                        top, m_top = d, m
+            tried[ts] = (total, m_top)
+        return tried[ts]
+
+    mid = t + 0.5 * B
+    cand = np.concatenate([[t0], mid[(mid > t0) & (mid < t_end)]])
+    if window is not None:
+        cand = cand[(cand >= window[0]) & (cand <= window[1])]
+        if cand.size == 0:
+            return float(window[0]), 0.0, 0.0
+    step = 1 if window is not None else max(1, int(math.ceil(cand.size / ONSET_SCAN)))
+    coarse = cand[::step]
+    best = int(np.argmax([drop(float(ts))[0] for ts in coarse]))
+    lo = coarse[max(best - 1, 0)]
+    hi = coarse[min(best + 1, coarse.size - 1)]
+    fine = cand[(cand >= lo) & (cand <= hi)]
+    for ts in fine:
+        drop(float(ts))
+    ts_all = np.array(sorted(tried))
+    d = np.array([tried[float(ts)][0] for ts in ts_all])
+    j = int(np.argmax(d))
+    # each onset tried stands for the bins around it it was the only one tried for
+    inside = (ts_all >= lo) & (ts_all <= hi)
+    weight = np.where(inside, 1.0, float(step)) * np.exp(0.5 * (d - d[j]))
+    mean = float(np.sum(weight * ts_all) / np.sum(weight))
+    sd = float(math.sqrt(np.sum(weight * (ts_all - mean) ** 2) / np.sum(weight)))
+    return float(ts_all[j]), float(tried[float(ts_all[j])][1]), sd
 
 
 def _patterns(rm: ModuleType, v: Mapping[str, float], F: Any) -> dict[str, np.ndarray]:

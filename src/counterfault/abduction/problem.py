@@ -272,7 +272,7 @@ class Estimate:
             if fe is None:
                 faults.append(f)
                 continue
-            if fe.parameter is not None:
+            if fe.parameter is not None and f.id in self._links:  # a whole-log linked fault
                 par, sign = self._links[f.id]
                 eff = v[par]
                 prior = self.priors.get(par)

@@ -550,9 +550,10 @@ class _Ctx:
                 f" {self.sensors}: left out of the hypotheses (no log of this test can show them)"
             )
         if fit_onsets is None:
+            # the reduced model estimates onsets too (fit_onsets=True), at about twice the
+            # calibration's cost and with a higher threshold (the onset's freedom): not yet
+            # its default
             fit_onsets = self.method in ("generic", "replay")
-        if fit_onsets and self.method not in ("generic", "replay"):
-            raise DiagnosisError("fit_onsets: only the generic estimator estimates an onset")
         self.fit_onsets = bool(fit_onsets)
         self.nominal = dict(case.nominal)
         self.tol = dict(tolerances or {})

@@ -540,7 +540,8 @@ def _thermal_kernel():
 
     @numba.njit(cache=True, nogil=True)
     def thermal(R0, al, Tref, Rwh, Rha, Cw, Ch, eh, kv, i2, w2, Ta, Tw0, Th0, B, sub):
-        # RK4 on the two-node network; the conductances and inverse capacities are taken once
+        # RK4 on the two-node network (R0 and kv per bin: a fault may begin inside the log);
+        # the conductances and inverse capacities are taken once
         # (a product instead of a division in every stage: 2.2x faster, measured)
         n = i2.shape[0]
         Twm = np.empty(n)
@@ -558,10 +559,10 @@ def _thermal_kernel():
         for k in range(n):
             sw = 0.0
             sh = 0.0
-            a = i2[k] * R0
+            a = i2[k] * R0[k]
             aa = a * al
             a0 = a - aa * Tref
-            q = eh * kv * w2[k]
+            q = eh * kv[k] * w2[k]
             ta = Ta[k]
             for _ in range(sub):
                 a1 = (a0 + aa * Tw - (Tw - Th) * gwh) * cw
@@ -635,10 +636,10 @@ def _thermal3_kernel():
         for k in range(n):
             sw = 0.0
             sh = 0.0
-            a = i2[k] * R0
+            a = i2[k] * R0[k]
             aa = a * al
             a0 = a - aa * Tref
-            q = eh * kv * w2[k]
+            q = eh * kv[k] * w2[k]
             ta = Ta[k]
             for _ in range(sub):
                 if massless:  # the middle node at the mean of its neighbours
@@ -674,33 +675,39 @@ _THERMAL3 = None
 _MEMO = threading.local()
 
 
-def hidden(v: Mapping[str, float], F: Features) -> dict[str, np.ndarray]:
+def hidden(v: Mapping[str, float | np.ndarray], F: Features) -> dict[str, np.ndarray]:
     """Bin means of the hidden temperatures T_w and T_h [K] under the values ``v`` (with
-    ``s_m`` among them: the three-node form of MODEL_FORMS)."""
+    ``s_m`` among them: the three-node form of MODEL_FORMS).  R0, chi_w and k_r may be
+    arrays of one value per bin (a fault that begins or ends inside the log); a constant
+    array gives the same doubles as the scalar."""
     global _THERMAL, _THERMAL3
     # the winding's own resistance chi_w R0 (1 + alpha (T_w - T_ref)) heats it
-    R0w = v["R0"] * v["chi_w"]
-    par = (R0w, v["alpha_cu"], v["R_wh"], v["R_ha"], v["C_w"], v["C_h"], v["eta_h"], v["k_r"])
+    n = F.i2.shape[0]
+    R0w = np.broadcast_to(np.asarray(v["R0"] * v["chi_w"], dtype=float), (n,))
+    kv = np.broadcast_to(np.asarray(v["k_r"], dtype=float), (n,))
+    par = (v["alpha_cu"], v["R_wh"], v["R_ha"], v["C_w"], v["C_h"], v["eta_h"])
     sm = v.get("s_m")  # the three-node form's middle capacity share (MODEL_FORMS)
-    key = (id(F), *par, sm)
+    key = (id(F), *par, sm, _key(R0w), _key(kv))
     memo = getattr(_MEMO, "hidden", None)
     if memo is None:
         memo = _MEMO.hidden = {}
     hit = memo.get(key)
     if hit is not None and hit[0] is F:
         return {"T_w": hit[1], "T_h": hit[2]}
-    R0, al, Rwh, Rha, Cw, Ch, eh, kv = par
+    al, Rwh, Rha, Cw, Ch, eh = par
+    R0w = np.ascontiguousarray(R0w)
+    kv = np.ascontiguousarray(kv)
     if sm is None:
         if _THERMAL is None:
             _THERMAL = _thermal_kernel()
         Twm, Thm = _THERMAL(
-            R0, al, F.T_ref, Rwh, Rha, Cw, Ch, eh, kv, F.i2, F.w2, F.Ta, F.Tw0, F.Th0, F.B, 4
+            R0w, al, F.T_ref, Rwh, Rha, Cw, Ch, eh, kv, F.i2, F.w2, F.Ta, F.Tw0, F.Th0, F.B, 4
         )
     else:
         if _THERMAL3 is None:
             _THERMAL3 = _thermal3_kernel()
         Twm, Thm = _THERMAL3(
-            R0, al, F.T_ref, Rwh, Rha, Cw, Ch, eh, kv, sm, F.i2, F.w2, F.Ta, F.Tw0, F.Th0, F.B
+            R0w, al, F.T_ref, Rwh, Rha, Cw, Ch, eh, kv, sm, F.i2, F.w2, F.Ta, F.Tw0, F.Th0, F.B
         )
     Twm.setflags(write=False)
     Thm.setflags(write=False)
@@ -710,6 +717,12 @@ def hidden(v: Mapping[str, float], F: Features) -> dict[str, np.ndarray]:
     while len(memo) > 32:
         memo.pop(next(iter(memo)))
     return {"T_w": Twm, "T_h": Thm}
+
+
+def _key(a: np.ndarray) -> float | bytes:
+    """A memo key of a per-bin value: the value itself where it is one for every bin."""
+    a0 = float(a[0])
+    return a0 if a.strides == (0,) or bool(np.all(a == a0)) else a.tobytes()
 
 
 def resistance(v: Mapping[str, float], F: Features) -> np.ndarray:
