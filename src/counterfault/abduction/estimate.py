@@ -372,7 +372,13 @@ def _reduced_fit(
         or (p in priors and p not in held)
         or p in {par for par, _ in tlinks.values()}
     ]
-    names = tuple(fitted + additive + list(tlinks) + [ONSET + fid for fid in onset_ids])
+    # what a timed fault moves besides its modelled effect (the reduced model says: the
+    # motor's sector drop aliases into the bin means), fitted from 0 without a prior
+    extra_of = rm.timed_extra(F) if hasattr(rm, "timed_extra") else {}
+    timed_extra = [q for fid in timed for q in extra_of.get(fid, ())]
+    names = tuple(
+        fitted + additive + list(tlinks) + [ONSET + fid for fid in onset_ids] + timed_extra
+    )
     start = rm.start_values(F, fnom, fitted)
 
     def magnitudes() -> list[float]:
@@ -381,7 +387,8 @@ def _reduced_fit(
         ]
 
     onset0 = [float(min(max(cands[f].start, t0), cands[f].end)) for f in onset_ids]
-    x0 = np.array([math.log(start[n] / fnom[n]) for n in fitted] + magnitudes() + onset0)
+    extra0 = [0.0] * len(timed_extra)
+    x0 = np.array([math.log(start[n] / fnom[n]) for n in fitted] + magnitudes() + onset0 + extra0)
     x_warm = None
     if warm is not None and warm.method == "reduced":
         ws = dict(start)
@@ -389,7 +396,9 @@ def _reduced_fit(
             pe = warm.parameters.get(n)
             if pe is not None and pe.estimate > 0 and math.isfinite(pe.estimate):
                 ws[n] = pe.estimate
-        x_warm = np.array([math.log(ws[n] / fnom[n]) for n in fitted] + magnitudes() + onset0)
+        x_warm = np.array(
+            [math.log(ws[n] / fnom[n]) for n in fitted] + magnitudes() + onset0 + extra0
+        )
     # prior residuals in log space (sd of the uniform prior, relative)
     prior_idx = [j for j, n in enumerate(fitted) if n in priors and n not in linked_params]
     prior_sd = np.array([priors[fitted[j]].tolerance / math.sqrt(3.0) for j in prior_idx])
@@ -415,8 +424,11 @@ def _reduced_fit(
         for fid, f in timed.items():
             s = share_after(F.t, F.B, onset_of(v, fid), f.end)
             if fid in tlinks:
+                # held within e^6 of nominal, as values() holds the whole-log effective
+                # values (a runaway size must not overflow the thermal network)
                 par, sign = tlinks[fid]
-                v[par] = v[par] + sign * v[fid] * s
+                lo, hi = fnom[par] * math.exp(-6.0), fnom[par] * math.exp(6.0)
+                v[par] = np.clip(v[par] + sign * v[fid] * s, min(lo, hi), max(lo, hi))
             else:
                 v[fid] = v[fid] * s
         return v
@@ -437,14 +449,38 @@ def _reduced_fit(
             out = np.concatenate([r[c] for c in channels] + [x[prior_idx] / prior_sd])
         return np.where(np.isfinite(out), np.clip(out, -1e12, 1e12), 1e12)
 
+    # the coordinates a scan makes the fault's signature orthogonal to (not the faults)
+    scan_free = [j for j, n in enumerate(names) if n not in timed and not n.startswith(ONSET)]
+
+    def scan(fid: str, base: np.ndarray, window: tuple[float, float] | None = None) -> tuple:
+        return _scan_onset(
+            resid,
+            base,
+            names.index(fid),
+            names.index(ONSET + fid),
+            scan_free,
+            blocks,
+            F.t,
+            F.B,
+            t0,
+            timed[fid].end,
+            plant.fault(fid).sign != "any",
+            _guess_size(cands[fid], fnom, tlinks.get(fid)),
+            window=window,
+        )
+
     # each estimated onset starts where a scan of the log puts it (the fault's size profiled
     # at every onset of a grid, the other faults absent); its profile gives the onset's spread
     profile_sd: dict[str, float] = {}
     if onset_ids:
         mag_j = {fid: names.index(fid) for fid in timed}
-        if x_warm is None:
-            # the scan needs the fit without the timed faults (the closed-form start is far
-            # off: chi-square 1e7-1e8 on 300 s logs): fitted first, it starts the fit too
+        own_warm = x_warm is None
+        if own_warm:
+            # the scan needs a fit without the timed faults (about the closed-form start,
+            # chi-square 1e7-1e8 on 300 s logs, a motor-constant step came out at 0 s and
+            # ten times its size): fitted first for WARM_NFEV evaluations (uncapped it took
+            # 880 iterations in the friction / heat valley of a 1200 s log), it starts the
+            # fit too
             x_warm = _without_faults(resid, x0, [mag_j[f] for f in timed], names)
         base = x_warm.copy()
         base[[mag_j[f] for f in timed]] = 0.0
@@ -466,26 +502,30 @@ def _reduced_fit(
             )
             hit = cache.get(skey) if cache is not None else None
             if hit is None:
-                hit = _scan_onset(
-                    resid,
-                    base,
-                    mag_j[fid],
-                    jo,
-                    [j for j, n in enumerate(names) if n not in timed and not n.startswith(ONSET)],
-                    blocks,
-                    F.t,
-                    F.B,
-                    t0,
-                    timed[fid].end,
-                    plant.fault(fid).sign != "any",
-                    _guess_size(cands[fid], fnom, tlinks.get(fid)),
-                )
+                hit = scan(fid, base)
                 if cache is not None:
                     cache[skey] = hit
             t_best, m_best, profile_sd[fid] = hit
             for xs in (x0, x_warm):
                 if xs is not None:
                     xs[jo], xs[mag_j[fid]] = t_best, m_best
+
+    def _from_start(x: np.ndarray) -> list[np.ndarray]:
+        out = []
+        vs = values(x)
+        for fid in onset_ids:
+            if fid not in tlinks:
+                continue
+            par, sign = tlinks[fid]
+            jp = names.index(par)
+            if not (jp in prior_idx and abs(x[jp]) > prior_sd[prior_idx.index(jp)]):
+                continue
+            xs = x.copy()
+            xs[jp] = math.log(nominal[par] / fnom[par])
+            xs[names.index(fid)] = (vs[par] - nominal[par]) / sign
+            xs[names.index(ONSET + fid)] = t0
+            out.append(xs)
+        return out
 
     jac: Any = "2-point"  # scipy's forward differences
     onset_cols = {names.index(ONSET + f) for f in onset_ids}
@@ -513,98 +553,50 @@ def _reduced_fit(
     # unbounded: trf with bounds stalls in the tau_C / k_r / eta_h valley (measured); an
     # additive fault estimated below zero is reported as 0 and inactive
     with one_blas_thread():
-        sol = None
-        if x_warm is not None:
-            # from the warm start for a few evaluations; the closed form where that did not
-            # converge (a real fault's optimum can be far from the healthy one: FMF1 at 30
-            # k_r0 took 104 evaluations from the healthy fit, 8 from the closed form)
-            sol = least_squares(
-                resid, x_warm, method="trf", x_scale="jac", jac=jac, max_nfev=WARM_NFEV
+        if not onset_ids:
+            sol = None
+            if x_warm is not None:
+                # from the warm start for a few evaluations; the closed form where that did
+                # not converge (a real fault's optimum can be far from the healthy one: FMF1
+                # at 30 k_r0 took 104 evaluations from the healthy fit, 8 from the closed form)
+                sol = least_squares(resid, x_warm, method="trf", x_scale="jac", max_nfev=WARM_NFEV)
+                if sol.status <= 0:
+                    sol = None
+            if sol is None:
+                sol = least_squares(resid, x0, method="trf", x_scale="jac")
+        else:
+            sol = _fit_with_onsets(
+                resid,
+                jac,
+                x0,
+                x_warm,
+                own_warm,
+                len(fitted),
+                names,
+                onset_ids,
+                scan,
+                F.B,
+                # a fault from the start beyond its healthy value's prior shows no change in
+                # the log, only an effective value the prior calls unlikely: the scan sees
+                # just the prior's relief (a few chi-square, below what noise gives at some
+                # onset), and the fit puts the fault at a noise onset with its size in the
+                # healthy value; where that value sits beyond a prior sd, the fault from the
+                # start (healthy value at the prior's centre) is fitted too
+                _from_start,
             )
-            if sol.status <= 0:
-                sol = None
-        if sol is None:
-            sol = least_squares(resid, x0, method="trf", x_scale="jac", jac=jac)
-        for _ in range(ONSET_POLISH if onset_ids else 0):
-            # the scan's linearisation about the fit without the faults can be a few bins
-            # off (a viscous-friction step 20x the healthy value: 97 s for 90 s), and the
-            # cost is flat on one side of a bin edge: scanned again about the fit, every bin
-            # of the neighbourhood, and fitted again from a better onset
-            x1 = sol.x.copy()
-            moved = False
-            for fid in onset_ids:
-                jo, jm = names.index(ONSET + fid), names.index(fid)
-                base = x1.copy()
-                base[jm] = 0.0
-                here = float(x1[jo])
-                t_best, m_best, _ = _scan_onset(
-                    resid,
-                    base,
-                    jm,
-                    jo,
-                    [j for j, n in enumerate(names) if n not in timed and not n.startswith(ONSET)],
-                    blocks,
-                    F.t,
-                    F.B,
-                    t0,
-                    timed[fid].end,
-                    plant.fault(fid).sign != "any",
-                    _guess_size(cands[fid], fnom, tlinks.get(fid)),
-                    window=(here - POLISH_BINS * F.B, here + POLISH_BINS * F.B),
-                )
-                if abs(t_best - here) > 0.5 * F.B:
-                    x1[jo], x1[jm], moved = t_best, m_best, True
-            if not moved:
-                break
-            again = least_squares(resid, x1, method="trf", x_scale="jac", jac=jac)
-            if not again.cost < sol.cost:
-                break
-            sol = again
-        for fid in onset_ids if x_warm is not None else ():
-            # a fault from the start beyond its healthy value's prior shows no change in
-            # the log, only an effective value the prior calls unlikely: the scan sees just
-            # the prior's relief (a few chi-square, below what noise gives at some onset),
-            # and the fit puts the fault at a noise onset with its size in the healthy
-            # value; where that value sits beyond a prior sd, the fault from the start
-            # (healthy value at the prior's centre) is fitted too
-            if fid not in tlinks:
-                continue
-            par, sign = tlinks[fid]
-            jp = names.index(par)
-            if not (jp in prior_idx and abs(sol.x[jp]) > prior_sd[prior_idx.index(jp)]):
-                continue
-            xs = sol.x.copy()
-            vs = values(sol.x)
-            xs[jp] = math.log(nominal[par] / fnom[par])
-            xs[names.index(fid)] = (vs[par] - nominal[par]) / sign
-            xs[names.index(ONSET + fid)] = t0
-            alt = least_squares(resid, xs, method="trf", x_scale="jac", jac=jac)
-            if alt.cost < sol.cost:
-                sol = alt
         for fid in onset_ids:
             # the onset's spread: the scan again, about the fit (the fault absent, the rest
             # at its values), over the whole log
             base = sol.x.copy()
             base[names.index(fid)] = 0.0
-            profile_sd[fid] = _scan_onset(
-                resid,
-                base,
-                names.index(fid),
-                names.index(ONSET + fid),
-                [j for j, n in enumerate(names) if n not in timed and not n.startswith(ONSET)],
-                blocks,
-                F.t,
-                F.B,
-                t0,
-                timed[fid].end,
-                plant.fault(fid).sign != "any",
-                _guess_size(cands[fid], fnom, tlinks.get(fid)),
-            )[2]
+            profile_sd[fid] = scan(fid, base)[2]
     r = rm.residuals(model(sol.x), F)
     fit = {c: float(np.sqrt(np.mean(r[c] ** 2))) for c in channels}
     structure = {c: residual_structure(r[c]) for c in channels}
     n_data = sum(r[c].size for c in channels)
     chi2 = float(sum(np.sum(r[c] ** 2) for c in channels))
+    if not math.isfinite(chi2):  # a fit that left the physical range (said by diagnose)
+        chi2 = 1e300
     s2 = max(1.0, chi2 / max(n_data - len(names), 1))
     Jm = sol.jac
     cov = np.linalg.pinv(structure_weighted_information(Jm, r, channels, structure)) * s2
@@ -644,9 +636,12 @@ def _reduced_fit(
             onset = onset_sd = None
             if fid in onset_ids:
                 # the local sd within the onset's bin, or the scan's profile where the log
-                # leaves it spread over many bins (a small fault)
+                # leaves it spread over more than a bin (a small fault; the profile over
+                # bin centres cannot resolve less)
                 onset = onset_of(v, fid)
-                onset_sd = max(float(sd_x[names.index(ONSET + fid)]), profile_sd[fid])
+                onset_sd = float(sd_x[names.index(ONSET + fid)])
+                if profile_sd[fid] > F.B:
+                    onset_sd = max(onset_sd, profile_sd[fid])
             if fid in tlinks:
                 par, sign = tlinks[fid]
                 healthy = v[par]
@@ -762,11 +757,91 @@ def share_after(t: np.ndarray, B: float, start: float, end: float) -> np.ndarray
 ONSET_STEP = 0.05
 POLISH_BINS = 12
 ONSET_POLISH = 2
+#: evaluations of the last fit, onsets free (central differences in them)
+ONSET_NFEV = 20
 _EPS_STEP = float(np.finfo(float).eps) ** 0.5
 
 #: onsets tried by a first, coarse pass of the onset scan (the second tries every bin
 #: between the coarse best's neighbours)
 ONSET_SCAN = 48
+
+
+def _fit_with_onsets(
+    resid: Any,
+    jac: Any,
+    x0: np.ndarray,
+    x_warm: np.ndarray,
+    own_warm: bool,
+    n_log: int,
+    names: tuple[str, ...],
+    onset_ids: Sequence[str],
+    scan: Any,
+    B: float,
+    from_start: Any,
+) -> Any:
+    """The least-squares fit of a reduced model with estimated onsets: first with the onsets
+    held where the scan put them (a fit that also moves them takes ~60 iterations where a
+    fault is absent: its onset then follows the noise over bin edges), polished by a local
+    rescan of each onset (:data:`POLISH_BINS` about the fit; fitted again where an onset
+    moves by more than half a bin; without a warm start the first rescan covers the whole
+    log), the faults from the start tried (``from_start``: the
+    starts, or none); last, all coordinates together for :data:`ONSET_NFEV` evaluations from
+    the best (the onsets inside their bins, and the Jacobian the covariance needs)."""
+    from scipy.optimize import least_squares
+
+    jo = {fid: names.index(ONSET + fid) for fid in onset_ids}
+    free = [j for j in range(len(names)) if j not in jo.values()]
+
+    def solve(xs: np.ndarray, nfev: int | None = None) -> tuple[np.ndarray, float, int]:
+        def r(z: np.ndarray) -> np.ndarray:
+            x = xs.copy()
+            x[free] = z
+            return resid(x)
+
+        sol = least_squares(r, xs[free], method="trf", x_scale="jac", max_nfev=nfev)
+        x = xs.copy()
+        x[free] = sol.x
+        return x, float(sol.cost), int(sol.status)
+
+    # from the warm start for a few evaluations (as without onsets: a caller's, or this
+    # fit's own fault-free one), and where that did not converge from the closed form too
+    # (the own start, itself stopped after WARM_NFEV evaluations, can sit where the e^6
+    # clip leaves a parameter flat, of the first ``n_log`` coordinates: then not used):
+    # the better of the two
+    status = 0
+    if not (own_warm and np.any(np.abs(x_warm[:n_log]) > 5.5)):  # not at the clip
+        x, cost, status = solve(x_warm, WARM_NFEV)
+    if status <= 0:
+        x1, c1, _ = solve(x0)
+        if status == 0 or not c1 >= cost:
+            x, cost = x1, c1
+    for k in range(ONSET_POLISH):
+        # the scan's linearisation about the fit without the faults can be a few bins off
+        # (a viscous-friction step 20x the healthy value: 97 s for 90 s), or anywhere where
+        # it was the closed-form start's (a motor-constant step put at 0 s): scanned again
+        # about this fit, over the whole log first, then the neighbourhood
+        x1 = x.copy()
+        moved = False
+        for fid in onset_ids:
+            jm = names.index(fid)
+            base = x1.copy()
+            base[jm] = 0.0
+            here = float(x1[jo[fid]])
+            near = (here - POLISH_BINS * B, here + POLISH_BINS * B)
+            t_best, m_best, _ = scan(fid, base, None if k == 0 and own_warm else near)
+            if abs(t_best - here) > 0.5 * B:
+                x1[jo[fid]], x1[jm], moved = t_best, m_best, True
+        if not moved:
+            break
+        x1, c1, _ = solve(x1, WARM_NFEV)
+        if not c1 < cost:
+            break
+        x, cost = x1, c1
+    for xs in from_start(x):
+        x1, c1, _ = solve(xs, WARM_NFEV)
+        if c1 < cost:
+            x, cost = x1, c1
+    return least_squares(resid, x, method="trf", x_scale="jac", jac=jac, max_nfev=ONSET_NFEV)
 
 
 def _without_faults(resid: Any, x0: np.ndarray, faults: list[int], names: tuple) -> np.ndarray:
@@ -873,15 +948,37 @@ def _scan_onset(
     fine = cand[(cand >= lo) & (cand <= hi)]
     for ts in fine:
         drop(float(ts))
+    # the best onset inside its bins: the drop is smooth between bin edges (a step of
+    # 2600 sd per bin placed half a bin off leaves one bin 1300 sd out, which bends the fit)
     ts_all = np.array(sorted(tried))
     d = np.array([tried[float(ts)][0] for ts in ts_all])
     j = int(np.argmax(d))
-    # each onset tried stands for the bins around it it was the only one tried for
+    from scipy.optimize import minimize_scalar
+
+    lo_r, hi_r = max(t0, float(ts_all[j]) - B), min(t_end, float(ts_all[j]) + B)
+    if hi_r > lo_r:
+        ref = minimize_scalar(
+            lambda ts: -drop(float(ts))[0],
+            bounds=(lo_r, hi_r),
+            method="bounded",
+            options={"xatol": 1e-3 * B},
+        )
+        t_ref = float(ref.x)
+        if drop(t_ref)[0] > d[j]:
+            return t_ref, tried[t_ref][1], _profile_sd(tried, lo, hi, step, d[j])
+    t_best = float(ts_all[j])
+    return t_best, float(tried[t_best][1]), _profile_sd(tried, lo, hi, step, d[j])
+
+
+def _profile_sd(tried: Mapping[float, tuple[float, float]], lo, hi, step, top) -> float:
+    """The sd of the onset under exp(drop / 2) over the grid tried (each onset standing for
+    the bins around it it was the only one tried for)."""
+    ts_all = np.array(sorted(tried))
+    d = np.array([tried[float(ts)][0] for ts in ts_all])
     inside = (ts_all >= lo) & (ts_all <= hi)
-    weight = np.where(inside, 1.0, float(step)) * np.exp(0.5 * (d - d[j]))
+    weight = np.where(inside, 1.0, float(step)) * np.exp(0.5 * (d - max(top, d.max())))
     mean = float(np.sum(weight * ts_all) / np.sum(weight))
-    sd = float(math.sqrt(np.sum(weight * (ts_all - mean) ** 2) / np.sum(weight)))
-    return float(ts_all[j]), float(tried[float(ts_all[j])][1]), sd
+    return float(math.sqrt(np.sum(weight * (ts_all - mean) ** 2) / np.sum(weight)))
 
 
 def _patterns(rm: ModuleType, v: Mapping[str, float], F: Any) -> dict[str, np.ndarray]:

@@ -59,6 +59,20 @@ SECTOR_FAULTS = ("FEF3",)
 #: effective = healthy + sign * magnitude
 LINKS = {"FEF1": ("R0", 1.0), "FEF4": ("k", -1.0), "FMF1": ("k_r", 1.0), "FMF2": ("tau_C", 1.0)}
 
+
+def timed_extra(F: Features) -> dict[str, tuple[str, ...]]:
+    """Quantities fitted beside a fault that begins inside the log (flat priors, start 0):
+    what the fault moves in the bin means besides its modelled effect.  A sector drop (FEF3)
+    ripples the current with the rotor angle, and at a constant speed the 1 kHz samples see
+    fixed angles: their bin means of u and i differ from the time means by an amount
+    proportional to the drop (alias_u [V/V], alias_i [A/V]).  Over the whole log k and R0
+    take it (FEF3 = 0.3 V from the start: every channel white, structure <= 0.4); from
+    100 s they cannot (the bins before the onset fix them: the current's structure 18).
+    Fitted only beside the gate channel (a diagnosis' protocol offsets), which sizes the
+    drop: without it alias_u trades off with the drop itself (0.14 V for 0.3 V)."""
+    return {"FEF3": ("alias_u", "alias_i")} if F.goff is not None else {}
+
+
 #: faults the reduced model cannot see in bin means (their magnitudes rest on the scenario)
 UNSEEN = ("FMF3", "FMF4")
 
@@ -736,10 +750,13 @@ def predict(v: Mapping[str, float], F: Features) -> dict[str, tuple[np.ndarray, 
     """(measured, model) bin means of each residual channel under the values ``v``."""
     hid = hidden(v, F)
     R = resistance(v, F)
-    u_model = R * F.ie + v["k"] * F.we + v.get("FEF2", 0.0) + v.get("FEF3", 0.0) * F.gc
+    fef3 = v.get("FEF3", 0.0)
+    u_model = R * F.ie + v["k"] * F.we + v.get("FEF2", 0.0) + fef3 * F.gc
+    u_model = u_model + v.get("alias_u", 0.0) * fef3
     torque = F.ML + v["tau_C"] * F.f1 + v["tau_S"] * F.f2 + v["k_r"] * F.w
     torque = torque + v["J"] * F.dws + F.J0 * (F.dw - F.dws)
-    out = {"u": (F.u, u_model), "i": (F.i, torque / v["k"]), "T_h": (F.Th, hid["T_h"])}
+    i_model = torque / v["k"] + v.get("alias_i", 0.0) * fef3
+    out = {"u": (F.u, u_model), "i": (F.i, i_model), "T_h": (F.Th, hid["T_h"])}
     if F.goff is not None:  # the gate contrast: the drop inside the sector, over the healthy one
         g_model = R * F.gdi + v["k"] * F.gdw + F.goff + v.get("FEF3", 0.0)
         out["g"] = (F.gdu, g_model)
