@@ -4,8 +4,8 @@ The three steps of a counterfactual (DoWhy gcm's abduction -> action -> predicti
 measured log in place of the simulated factual state:
 
 1. **abduction** (this module chooses the estimator, :func:`abduce_problem`; a plant without
-   a reduced model, or a candidate fault with a window or an onset to estimate, goes to the
-   generic one, :mod:`counterfault.abduction.generic`): here a MAP output-error fit of the
+   a reduced model goes to the generic one, :mod:`counterfault.abduction.generic`): here a
+   MAP output-error fit of the
    plant's *reduced model* (bin means; for the motor
    ``counterfault.plants.dc_motor_abduction``, the plant's ``estimation.reduced_model``) with
    ``scipy.optimize.least_squares`` (trf, ``x_scale="jac"``, log-parameters, prior residuals)
@@ -22,6 +22,14 @@ magnitude is ``determined_by = "data"`` when the prior spread (sd) of its health
 a third of its size (the estimated magnitude, or the scenario's starting guess if larger), else
 ``"prior"``; a data-determined fault within two standard deviations of zero is reported
 inactive.
+
+A fault that begins inside the log (a window, or an onset to estimate) is a change, not a
+value: the bins before its onset determine the healthy value (fitted with its prior), those
+after it the effective one, so its size is data-determined wherever the log shows the step;
+its onset is estimated by a scan (the generalised likelihood ratio of a change at each bin)
+refined by the fit, with an sd (the fit's within its bin, or the scan's profile where that
+is wider than a bin).  A fault from the start remains a healthy value the prior calls
+unlikely.
 """
 
 from __future__ import annotations
@@ -122,10 +130,12 @@ def abduce_problem(
     mechanisms replayed from the log's commands (:mod:`counterfault.abduction.generic`; every
     plant), with the states the plant's ``estimation.substitute`` names taken from the log
     (:mod:`counterfault.abduction.decoupled`), ``"replay"`` the same with every state
-    simulated, ``"auto"`` the reduced model where the plant has one and every candidate fault
-    acts over the whole log, else the generic estimator.  ``fit_onsets``: candidate faults
-    whose onset is estimated too (the generic estimator; the template's start the first
-    guess).  ``feature_cache``: a dict the caller owns for the fits of one log (a
+    simulated, ``"auto"`` the reduced model where the plant has one, else the generic
+    estimator.  A candidate fault with a window inside the log acts there only (the reduced
+    model: on the bins after its onset, its share of the onset's bin).  ``fit_onsets``:
+    candidate faults whose onset is estimated too (the reduced model: from a scan of the
+    log, see :func:`_scan_onset`; the generic estimator: from a grid, the template's start
+    the first guess).  ``feature_cache``: a dict the caller owns for the fits of one log (a
     diagnosis fits many hypotheses to it): the reduced model's bin features, which depend
     on the log and the problem's settings but not on the hypothesis, are computed once per
     distinct setting and kept there (keyed on everything they read).  ``warm_start``: an
@@ -373,9 +383,10 @@ def _reduced_fit(
         or p in {par for par, _ in tlinks.values()}
     ]
     # what a timed fault moves besides its modelled effect (the reduced model says: the
-    # motor's sector drop aliases into the bin means), fitted from 0 without a prior
+    # motor's sector drop aliases into the bin means), fitted from 0 with a normal prior
     extra_of = rm.timed_extra(F) if hasattr(rm, "timed_extra") else {}
-    timed_extra = [q for fid in timed for q in extra_of.get(fid, ())]
+    extra_sd = {q: float(sd) for fid in timed for q, sd in extra_of.get(fid, {}).items()}
+    timed_extra = list(extra_sd)
     names = tuple(
         fitted + additive + list(tlinks) + [ONSET + fid for fid in onset_ids] + timed_extra
     )
@@ -401,7 +412,11 @@ def _reduced_fit(
         )
     # prior residuals in log space (sd of the uniform prior, relative)
     prior_idx = [j for j, n in enumerate(fitted) if n in priors and n not in linked_params]
-    prior_sd = np.array([priors[fitted[j]].tolerance / math.sqrt(3.0) for j in prior_idx])
+    prior_sd = np.array(
+        [priors[fitted[j]].tolerance / math.sqrt(3.0) for j in prior_idx]
+        + [extra_sd[q] for q in timed_extra]
+    )
+    prior_idx += [names.index(q) for q in timed_extra]
 
     def values(x: np.ndarray) -> dict[str, float]:
         # effective values held within a factor e^6 of nominal, as resid holds them: a fit that
@@ -642,6 +657,14 @@ def _reduced_fit(
                 onset_sd = float(sd_x[names.index(ONSET + fid)])
                 if profile_sd[fid] > F.B:
                     onset_sd = max(onset_sd, profile_sd[fid])
+                # inside the start-up bins the electromechanical residuals leave out only
+                # the heat sees the onset: anywhere in them (a fault from the start came out
+                # at 0.13 +- 0.0002 s)
+                use = getattr(F, "use", None)
+                if use is not None and np.any(use):
+                    t_use = float(F.t[int(np.argmax(use))])
+                    if onset < t_use:
+                        onset_sd = max(onset_sd, (t_use - t0) / math.sqrt(12.0))
             if fid in tlinks:
                 par, sign = tlinks[fid]
                 healthy = v[par]

@@ -60,17 +60,21 @@ SECTOR_FAULTS = ("FEF3",)
 LINKS = {"FEF1": ("R0", 1.0), "FEF4": ("k", -1.0), "FMF1": ("k_r", 1.0), "FMF2": ("tau_C", 1.0)}
 
 
-def timed_extra(F: Features) -> dict[str, tuple[str, ...]]:
-    """Quantities fitted beside a fault that begins inside the log (flat priors, start 0):
-    what the fault moves in the bin means besides its modelled effect.  A sector drop (FEF3)
+def timed_extra(F: Features) -> dict[str, dict[str, float]]:
+    """Quantities fitted beside a fault that begins inside the log (fault -> {name: sd of
+    its normal prior about 0}): what the fault moves in the bin means besides its modelled
+    effect.  A sector drop (FEF3)
     ripples the current with the rotor angle, and at a constant speed the 1 kHz samples see
     fixed angles: their bin means of u and i differ from the time means by an amount
     proportional to the drop (alias_u [V/V], alias_i [A/V]).  Over the whole log k and R0
     take it (FEF3 = 0.3 V from the start: every channel white, structure <= 0.4); from
     100 s they cannot (the bins before the onset fix them: the current's structure 18).
     Fitted only beside the gate channel (a diagnosis' protocol offsets), which sizes the
-    drop: without it alias_u trades off with the drop itself (0.14 V for 0.3 V)."""
-    return {"FEF3": ("alias_u", "alias_i")} if F.goff is not None else {}
+    drop: without it alias_u trades off with the drop itself (0.14 V for 0.3 V).  Measured
+    on FEF3 logs: alias_u -0.05 to 0.015, alias_i 0.008 to 0.034; the priors' sd of 0.1
+    keep a brush drop outside the sector (FEF2) from passing for a tiny sector drop with
+    a huge alias (alias_u 215 took a 0.02 V FEF2 to FEF3 at P 0.51 without them)."""
+    return {"FEF3": {"alias_u": 0.1, "alias_i": 0.1}} if F.goff is not None else {}
 
 
 #: faults the reduced model cannot see in bin means (their magnitudes rest on the scenario)
