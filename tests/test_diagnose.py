@@ -133,6 +133,26 @@ def test_a_single_fault_is_isolated_among_the_pairs(case, cal, fmf1):
     _check_fmf1(case, d, 22)
 
 
+def test_with_onsets_the_motor_diagnosis_says_since_when(case):
+    # a resistance step of 0.03 ohm (0.7 prior sd: inside the healthy tolerance, so a
+    # whole-log diagnosis cannot tell it from a healthy R0) from 120 s: with the onsets
+    # estimated it is FEF1, from 120 s within three sd (and that sd under a bin), the size
+    # within three sd; the calibration is made with onsets too (a higher threshold: the
+    # onset's freedom), and the note about whole-log faults is gone
+    cal_on = calibrate(case, calibration_logs_n=3, rate=1000.0, fit_onsets=True)
+    _, log = _run(case, [Fault("FEF1", 0.03, 120.0)], seed=5)
+    d = diagnose(case, log, max_faults=1, calibration=cal_on, fit_onsets=True)
+    assert d.detection.detected and d.explained and d.map == ("FEF1",), d.lines()
+    top = d.hypotheses[0]
+    (size, sd), (onset, onset_sd) = top.sizes["FEF1"], top.onsets["FEF1"]
+    assert abs(size - 0.03) <= 3.0 * sd and abs(onset - 120.0) <= 3.0 * onset_sd < 3.0
+    assert top.posterior > 0.9
+    assert not any("whole log" in n for n in d.notes)
+    assert json.loads(json.dumps(d.to_dict()))["hypotheses"][0]["onsets"]["FEF1"]["onset_s"]
+    with pytest.raises(DiagnosisError, match="calibration: made for other"):
+        diagnose(case, log, max_faults=1, calibration=cal_on, fit_onsets=False)
+
+
 def test_a_sector_brush_drop_below_the_bin_mean_bound_is_found_by_the_gate_contrast(case, cal):
     # FEF3 = 20 mV, about half its minimum detectable size in 1 s bin means of a 1 kHz log
     # (38 mV: the bin mean sees the drop only through the sector's share of a turn, 1/18); the

@@ -150,6 +150,7 @@ def load(folder: Path, k: str) -> tuple[dict[str, Any], Path] | None:
             "offsets": {
                 str(n): tuple(float(x) for x in v) for n, v in c.get("offsets", {}).items()
             },
+            "fit_onsets": bool(c.get("fit_onsets", False)),
         }
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return None
@@ -176,6 +177,7 @@ def store(folder: Path, k: str, desc: dict[str, Any], cal: Any, seconds: float) 
             "healthy_rms": cal.healthy_rms,
             "healthy_structure": cal.healthy_structure,
             "offsets": {n: [_num(x) for x in v] for n, v in cal.offsets.items()},
+            "fit_onsets": cal.fit_onsets,
         },
         "described": desc,
     }

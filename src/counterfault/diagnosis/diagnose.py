@@ -457,6 +457,8 @@ class Calibration:
     #: what the protocol's healthy logs leave in the estimator's extra channels (the motor's
     #: sector-gate contrast per bin and its variance: ``Problem.protocol_offsets``)
     offsets: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
+    #: whether its fits estimated the onsets (a threshold for that freedom: higher)
+    fit_onsets: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -791,6 +793,7 @@ def _calibrate_logs(
         float(max(rms)),
         float(max(shape)),
         offsets,
+        ctx.fit_onsets,
     )
 
 
@@ -1021,10 +1024,15 @@ def diagnose(
         )
         if cache_note:
             notes.append(cache_note)
-    elif dict(calibration.nominal) != ctx.nominal or calibration.alternatives != tuple(cands):
+    elif (
+        dict(calibration.nominal) != ctx.nominal
+        or calibration.alternatives != tuple(cands)
+        or calibration.fit_onsets != fit_onsets
+    ):
         raise DiagnosisError(
-            "calibration: made for other healthy-value priors or candidates than this diagnosis"
-            " (calibrate with the same case, healthy_log and method)"
+            "calibration: made for other healthy-value priors, candidates or onset fitting"
+            " than this diagnosis (calibrate with the same case, healthy_log, method and"
+            " fit_onsets)"
         )
     if calibration.offsets:
         ctx.common["protocol_offsets"] = {k: np.asarray(v) for k, v in calibration.offsets.items()}
@@ -1217,9 +1225,9 @@ def diagnose(
         )
     if not fit_onsets:
         notes.append(
-            "onsets not estimated: each fault is taken to act over the whole log (the reduced"
-            " model assumes it); a fault that began mid-log shows as a misfit (method='generic'"
-            " estimates them)"
+            "onsets not estimated: each fault is taken to act over the whole log; a fault that"
+            " began mid-log shows as a misfit (fit_onsets=True, --onsets, estimates each"
+            " fault's onset)"
         )
 
     # isolability: structural, and what this diagnosis could not separate
