@@ -701,8 +701,8 @@ def hidden(v: Mapping[str, float | np.ndarray], F: Features) -> dict[str, np.nda
     global _THERMAL, _THERMAL3
     # the winding's own resistance chi_w R0 (1 + alpha (T_w - T_ref)) heats it
     n = F.i2.shape[0]
-    R0w = np.broadcast_to(np.asarray(v["R0"] * v["chi_w"], dtype=float), (n,))
-    kv = np.broadcast_to(np.asarray(v["k_r"], dtype=float), (n,))
+    R0w = v["R0"] * v["chi_w"]
+    kv = v["k_r"]
     par = (v["alpha_cu"], v["R_wh"], v["R_ha"], v["C_w"], v["C_h"], v["eta_h"])
     sm = v.get("s_m")  # the three-node form's middle capacity share (MODEL_FORMS)
     key = (id(F), *par, sm, _key(R0w), _key(kv))
@@ -713,8 +713,8 @@ def hidden(v: Mapping[str, float | np.ndarray], F: Features) -> dict[str, np.nda
     if hit is not None and hit[0] is F:
         return {"T_w": hit[1], "T_h": hit[2]}
     al, Rwh, Rha, Cw, Ch, eh = par
-    R0w = np.ascontiguousarray(R0w)
-    kv = np.ascontiguousarray(kv)
+    R0w = _per_bin(R0w, n)
+    kv = _per_bin(kv, n)
     if sm is None:
         if _THERMAL is None:
             _THERMAL = _thermal_kernel()
@@ -737,10 +737,20 @@ def hidden(v: Mapping[str, float | np.ndarray], F: Features) -> dict[str, np.nda
     return {"T_w": Twm, "T_h": Thm}
 
 
-def _key(a: np.ndarray) -> float | bytes:
-    """A memo key of a per-bin value: the value itself where it is one for every bin."""
+def _key(a: float | np.ndarray) -> float | bytes:
+    """A memo key of a per-bin value: the value itself where it is one for every bin (a
+    scalar costs nothing: the whole-log fits call this a hundred thousand times)."""
+    if isinstance(a, float) or np.ndim(a) == 0:
+        return float(a)
     a0 = float(a[0])
-    return a0 if a.strides == (0,) or bool(np.all(a == a0)) else a.tobytes()
+    return a0 if bool(np.all(a == a0)) else np.ascontiguousarray(a, dtype=float).tobytes()
+
+
+def _per_bin(a: float | np.ndarray, n: int) -> np.ndarray:
+    """``a`` as one contiguous float per bin (the same doubles)."""
+    if np.ndim(a) == 0:
+        return np.full(n, float(a))
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), (n,)))
 
 
 def resistance(v: Mapping[str, float], F: Features) -> np.ndarray:
