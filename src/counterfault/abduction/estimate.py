@@ -525,7 +525,7 @@ def _reduced_fit(
                 if xs is not None:
                     xs[jo], xs[mag_j[fid]] = t_best, m_best
 
-    def _from_start(x: np.ndarray) -> list[np.ndarray]:
+    def from_start(x: np.ndarray) -> list[np.ndarray]:
         out = []
         vs = values(x)
         for fid in onset_ids:
@@ -597,7 +597,7 @@ def _reduced_fit(
                 # onset), and the fit puts the fault at a noise onset with its size in the
                 # healthy value; where that value sits beyond a prior sd, the fault from the
                 # start (healthy value at the prior's centre) is fitted too
-                _from_start,
+                from_start,
             )
         for fid in onset_ids:
             # the onset's spread: the scan again, about the fit (the fault absent, the rest
