@@ -599,9 +599,11 @@ def _reduced_fit(
                 # start (healthy value at the prior's centre) is fitted too
                 from_start,
             )
-        for fid in onset_ids:
+        for fid in onset_ids if band_samples > 0 else ():
             # the onset's spread: the scan again, about the fit (the fault absent, the rest
-            # at its values), over the whole log
+            # at its values), over the whole log (not for a fit whose bands are left open,
+            # a calibration's: it reads the chi-square only; the first scan's profile
+            # stands there: 13 % of a calibration's fitting time, profiled)
             base = sol.x.copy()
             base[names.index(fid)] = 0.0
             profile_sd[fid] = scan(fid, base)[2]
