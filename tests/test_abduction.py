@@ -22,6 +22,7 @@ Tolerances and why:
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -468,6 +469,36 @@ def _short_toml() -> str:
     text = re.sub(r"(?m)^time = 600.0.*$", "time = 150.0", text)
     assert "duration = 300.0" in text and "time = 150.0" in text
     return text
+
+
+def test_cli_abduce_estimates_an_onset_the_scenario_asks_for(tmp_path, case):
+    # FEF1 (+0.03 ohm from 120 s) beside the overheating faults; the scenario lists it from
+    # 200 s and asks for its onset ([abduction] fit_onsets): abduce prints it, estimated
+    truth = replace(case.factual, faults=tuple(case.factual.faults) + (Fault("FEF1", 0.03, 120.0),))
+    res, _ = _log_of(case, truth)
+    traj = tmp_path / "log.parquet"
+    res.frame(0).to_parquet(traj)
+    text = _short_toml().replace(
+        "[analysis]",
+        '[[faults]]\nid = "FEF1"\nmagnitude = 0.01\nstart = 200.0\n\n'
+        '[abduction]\nfit_onsets = ["FEF1"]\n\n[analysis]',
+        1,
+    )
+    scen = tmp_path / "timed.toml"
+    scen.write_text(text)
+    out = tmp_path / "ab"
+    r = CliRunner().invoke(app, ["abduce", str(scen), str(traj), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    flat = " ".join(r.output.split())  # the console wraps at 80 columns
+    m = re.search(r"FEF1 0\.0[23]\d* \+- .*?, from ([\d.]+) \+- \S+ s \(estimated\)", flat)
+    assert m and abs(float(m.group(1)) - 120.0) < 1.0, flat
+    fe = json.loads((out / "estimate.json").read_text())["faults"]["FEF1"]
+    assert abs(fe["onset"] - 120.0) <= 3.0 * fe["onset_sd"] and fe["onset_sd"] < 1.0, fe
+    # a fault the scenario does not list is refused, naming the field (exit 2)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace('fit_onsets = ["FEF1"]', 'fit_onsets = ["FMF2"]'))
+    r = CliRunner().invoke(app, ["abduce", str(bad), str(traj)])
+    assert r.exit_code == 2 and "abduction.fit_onsets" in r.output, r.output
 
 
 def test_cli_refuses_a_missing_log_with_exit_2(tmp_path):

@@ -242,6 +242,8 @@ def _abduction_options(scenario: Any) -> dict[str, Any]:
     }
     if ab.method != "auto":
         opts["method"] = ab.method
+    if ab.fit_onsets:
+        opts["fit_onsets"] = tuple(ab.fit_onsets)
     return opts
 
 

@@ -707,10 +707,14 @@ class AbductionSpec(_Model):
     )
     method: Literal["auto", "reduced", "generic", "replay"] = Field(
         "auto",
-        description="the estimator: auto (the plant's reduced model where it has one and every"
-        " candidate fault acts over the whole log, else generic), reduced, generic (the"
-        " plant's own mechanisms, its substituted sensors' states from the log) or replay"
-        " (generic with every state stepped)",
+        description="the estimator: auto (the plant's reduced model where it has one, else"
+        " generic), reduced, generic (the plant's own mechanisms, its substituted sensors'"
+        " states from the log) or replay (generic with every state stepped)",
+    )
+    fit_onsets: list[str] = Field(
+        default_factory=list,
+        description="faults of the scenario whose onset is estimated from the log (each"
+        " one's start the first guess); the others act from their start",
     )
 
 
@@ -1285,6 +1289,13 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
                 raise ScenarioError(
                     f"abduction.priors: unknown parameter(s) {bad}; known:"
                     f" {list(plant.parameter_names)}"
+                )
+            listed = [f.id for f in sc.faults]
+            bad = [f for f in sc.abduction.fit_onsets if f not in listed]
+            if bad:
+                raise ScenarioError(
+                    f"abduction.fit_onsets: {bad} are not faults of this scenario (its"
+                    f" faults: {listed})"
                 )
     except ScenarioError as exc:
         raise ScenarioError(f"{source}: invalid scenario\n{exc}") from None

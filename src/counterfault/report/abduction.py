@@ -21,11 +21,18 @@ def estimate_lines(est: Any) -> list[str]:
             f" {p.determined_by})"
         )
     lines.append("candidate faults (magnitude = effective vs healthy value):")
+    starts = {f.id: f.start for f in est.template.faults}
+    t0 = float(est.hidden_t[0]) if len(est.hidden_t) else 0.0
     for fid, f in est.faults.items():
         state = "active" if f.active else "INACTIVE"
+        when = ""
+        if f.onset is not None:
+            when = f", from {f.onset:.6g} +- {_g(f.onset_sd)} s (estimated)"
+        elif starts.get(fid, t0) > t0:
+            when = f", from {starts[fid]:.6g} s (given)"
         lines.append(
             f"  {fid:<5} {_g(f.magnitude):>11} +- {_g(f.sd):<10} {state}, determined by"
-            f" {f.determined_by} (effective {_g(f.effective)}, healthy {_g(f.healthy)})"
+            f" {f.determined_by} (effective {_g(f.effective)}, healthy {_g(f.healthy)}){when}"
         )
     fit = ", ".join(f"{k} {v:.3g}" for k, v in est.fit.items())
     ok = "adequate" if est.adequate else "NOT ADEQUATE"
