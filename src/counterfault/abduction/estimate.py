@@ -430,8 +430,10 @@ def _reduced_fit(
         return v
 
     def onset_of(v: Mapping[str, float], fid: str) -> float:
+        # inside the log and before the fault's end (an onset the fit ran past the log's
+        # end with a fault the log does not show was reported at 2e8 s)
         f = timed[fid]
-        return min(max(v.get(ONSET + fid, f.start), t0), f.end)
+        return min(max(v.get(ONSET + fid, f.start), t0), f.end, t_end)
 
     def model(x: np.ndarray) -> dict[str, Any]:
         # the values the reduced model reads: a timed fault's parameter or size per bin
