@@ -5,8 +5,7 @@ measured log in place of the simulated factual state:
 
 1. **abduction** (this module chooses the estimator, :func:`abduce_problem`; a plant without
    a reduced model goes to the generic one, :mod:`counterfault.abduction.generic`): here a
-   MAP output-error fit of the
-   plant's *reduced model* (bin means; for the motor
+   MAP output-error fit of the plant's *reduced model* (bin means; for the motor
    ``counterfault.plants.dc_motor_abduction``, the plant's ``estimation.reduced_model``) with
    ``scipy.optimize.least_squares`` (trf, ``x_scale="jac"``, log-parameters, prior residuals)
    to the log, a Laplace covariance ``s^2 (J^T J)^-1`` (``s^2`` the reduced chi-square when
@@ -721,6 +720,13 @@ def _reduced_fit(
             for k in map_hidden
         }
     notes = []
+    unseen = [f for f in problem.fit_onsets if f not in timed]
+    if unseen:
+        notes.append(
+            f"{', '.join(unseen)}: the reduced model does not see these faults in bin means, so"
+            " their onsets are not estimated (their magnitudes and windows are the scenario's;"
+            " method='generic' estimates them)"
+        )
     if {"FMF1", "FMF2"} & set(cands):
         note = rm.single_speed_note(F)
         if note:

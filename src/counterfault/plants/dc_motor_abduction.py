@@ -10,7 +10,9 @@ thermal network is integrated (ABDUCTION.md "staged estimator"):
     C_h dT_h/dt = eta_h k_r mean(omega^2) + (T_w - T_h)/R_wh - (T_h - T_a)/R_ha
 
 Every parameter above is the *effective* one of the faulty plant (k is k0 - FEF4, k_r is
-k_r0 + FMF1, tau_C is tau_C0 + FMF2, R0 is R0 + FEF1).  The electrical mean is exact up to the
+k_r0 + FMF1, tau_C is tau_C0 + FMF2, R0 is R0 + FEF1); a fault that begins inside the log
+makes its parameter (or its size) an array of one value per bin (the estimator's
+``share_after``), which every function here takes.  The electrical mean is exact up to the
 variation of R(T_w) inside one bin and L di/dt (whose mean over a bin is L (i_end - i_start)/B,
 below 1e-6 V here); f_1 = mean(tanh(omega/eps)), f_2 = mean(exp(-(omega/omega_C)^2)
 tanh(omega/eps)) are taken on the measured speed smoothed over 20 ms, omega_end and omega_start
@@ -63,10 +65,10 @@ LINKS = {"FEF1": ("R0", 1.0), "FEF4": ("k", -1.0), "FMF1": ("k_r", 1.0), "FMF2":
 def timed_extra(F: Features) -> dict[str, dict[str, float]]:
     """Quantities fitted beside a fault that begins inside the log (fault -> {name: sd of
     its normal prior about 0}): what the fault moves in the bin means besides its modelled
-    effect.  A sector drop (FEF3)
-    ripples the current with the rotor angle, and at a constant speed the 1 kHz samples see
-    fixed angles: their bin means of u and i differ from the time means by an amount
-    proportional to the drop (alias_u [V/V], alias_i [A/V]).  Over the whole log k and R0
+    effect.  A sector drop (FEF3) ripples the current with the rotor angle, and at a
+    constant speed the 1 kHz samples see fixed angles: their bin means of u and i differ
+    from the time means by an amount proportional to the drop (alias_u [V/V], alias_i
+    [A/V]).  Over the whole log k and R0
     take it (FEF3 = 0.3 V from the start: every channel white, structure <= 0.4); from
     100 s they cannot (the bins before the onset fix them: the current's structure 18).
     Fitted only beside the gate channel (a diagnosis' protocol offsets), which sizes the
