@@ -373,13 +373,12 @@ def _reduced_fit(
     # motor's J without acceleration in the log) keeps its nominal value: fitted, its
     # posterior draws would only spread the analyst's worlds over the prior
     held = set(rm.held_parameters(F, nominal, tol)) if hasattr(rm, "held_parameters") else set()
-    held -= {par for par, _ in tlinks.values()}
+    timed_params = {par for par, _ in tlinks.values()}  # healthy values the log before fixes
+    held -= timed_params
     fitted = [
         p
         for p in (*rm.PARAMETERS, *extra)
-        if p in linked_params
-        or (p in priors and p not in held)
-        or p in {par for par, _ in tlinks.values()}
+        if p in linked_params or p in timed_params or (p in priors and p not in held)
     ]
     # what a timed fault moves besides its modelled effect (the reduced model says: the
     # motor's sector drop aliases into the bin means), fitted from 0 with a normal prior
